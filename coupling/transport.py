@@ -148,7 +148,7 @@ class Transport:
         return q
 
     def reply(self, query, msg: Message):
-        query.reply(query.key_expr, encode(msg, run_id=self.run_id))
+        query.reply(query.key_expr, encode(msg, run_id=self.run_id), express=True)
         query.drop()  # finalises the query: the requester's reply stream ends now
 
     def reply_error(self, query, reason: str):
@@ -161,7 +161,8 @@ class Transport:
         Sending returns at once, so requests to two processes can be in flight together."""
         key = self.keys.ctrl(target)
         replies = self.session.get(key, payload=encode(msg, run_id=self.run_id),
-                                   timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK)
+                                   timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK,
+                                   express=True)
         return Pending(target=target, key=key, msg=msg, timeout=timeout, replies=replies)
 
     def collect(self, pending: "Pending", *, expect=None) -> Message:
@@ -196,7 +197,7 @@ class Transport:
     def publisher(self, key: str):
         pub = self.session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.BLOCK,
-            reliability=zenoh.Reliability.RELIABLE)
+            reliability=zenoh.Reliability.RELIABLE, express=True)
         self._entities.append(pub)
         return pub
 

@@ -184,16 +184,60 @@ def rotation_matrices(theta: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
+@njit(cache=True, inline="always")
+def _exp_so3(t0, t1, t2, R):
+    """R = exp([t]x) (Rodrigues), series below |t| = 1e-4 as ``rotation_matrices``."""
+    t2s = t0 * t0 + t1 * t1 + t2 * t2
+    if t2s < 1e-8:
+        a = 1.0 - t2s / 6.0 + t2s * t2s / 120.0
+        b = 0.5 - t2s / 24.0 + t2s * t2s / 720.0
+    else:
+        t = np.sqrt(t2s)
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / t2s
+    # I + a K + b K K with K = [t]x;  K K = t t^T - |t|^2 I
+    R[0, 0] = 1.0 + b * (t0 * t0 - t2s)
+    R[1, 1] = 1.0 + b * (t1 * t1 - t2s)
+    R[2, 2] = 1.0 + b * (t2 * t2 - t2s)
+    R[0, 1] = -a * t2 + b * t0 * t1
+    R[1, 0] = a * t2 + b * t0 * t1
+    R[0, 2] = a * t1 + b * t0 * t2
+    R[2, 0] = -a * t1 + b * t0 * t2
+    R[1, 2] = -a * t0 + b * t1 * t2
+    R[2, 1] = a * t0 + b * t1 * t2
+
+
+@njit(cache=True)
+def _incremental_rotation(theta0, theta1, out):
+    R0 = np.empty((3, 3))
+    R1 = np.empty((3, 3))
+    dR = np.empty((3, 3))
+    for n in range(theta0.shape[0]):
+        _exp_so3(theta0[n, 0], theta0[n, 1], theta0[n, 2], R0)
+        _exp_so3(theta1[n, 0], theta1[n, 1], theta1[n, 2], R1)
+        for i in range(3):
+            for j in range(3):
+                dR[i, j] = R1[i, 0] * R0[j, 0] + R1[i, 1] * R0[j, 1] + R1[i, 2] * R0[j, 2]
+        v0 = 0.5 * (dR[2, 1] - dR[1, 2])          # sin(t) * axis
+        v1 = 0.5 * (dR[0, 2] - dR[2, 0])
+        v2 = 0.5 * (dR[1, 0] - dR[0, 1])
+        c = min(max(0.5 * (dR[0, 0] + dR[1, 1] + dR[2, 2] - 1.0), -1.0), 1.0)
+        s = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        t = np.arctan2(s, c)
+        f = 1.0 + t * t / 6.0 if s < 1e-12 else t / s
+        out[n, 0] = f * v0
+        out[n, 1] = f * v1
+        out[n, 2] = f * v2
+
+
 def incremental_rotation(theta0: np.ndarray, theta1: np.ndarray) -> np.ndarray:
-    """(n, 3) spatial rotation vector w with exp(w) exp(theta0) = exp(theta1) (|w| < pi)."""
-    dR = rotation_matrices(theta1) @ np.transpose(rotation_matrices(theta0), (0, 2, 1))
-    v = 0.5 * np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0],
-                        dR[:, 1, 0] - dR[:, 0, 1]], axis=1)          # sin(t) * axis
-    c = np.clip(0.5 * (np.trace(dR, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
-    s = np.linalg.norm(v, axis=1)
-    t = np.arctan2(s, c)
-    f = np.where(s < 1e-12, 1.0 + t ** 2 / 6.0, t / np.where(s < 1e-12, 1.0, s))
-    return f[:, None] * v
+    """(n, 3) spatial rotation vector w with exp(w) exp(theta0) = exp(theta1) (|w| < pi).
+    One numba pass over the nodes (the numpy form cost ~200 us per call for 5 nodes, on the
+    critical path of every coupled step)."""
+    theta0 = np.ascontiguousarray(theta0, dtype=float)
+    out = np.empty_like(theta0)
+    _incremental_rotation(theta0, np.ascontiguousarray(theta1, dtype=float), out)
+    return out
 
 
 class MemberKinematics:

@@ -187,3 +187,16 @@ def test_general_section_without_extents_raises():
     m = dataclasses.replace(m, width_y=np.full(m.n_elements, np.nan))    # general, no width
     with pytest.raises(ValueError, match="member 7 width_y .* is not known"):
         generate_member_particles(m, 0.01)
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-2, 1.0])
+def test_incremental_rotation_composes(scale):
+    """exp(w) exp(theta0) = exp(theta1) for the increment w of the numba kernel, from round-off
+    sized rotations (series branch) to 1 rad ones (principal branch)."""
+    from structure_solver.member_particles import incremental_rotation, rotation_matrices
+    rng = np.random.default_rng(11)
+    theta0 = rng.normal(size=(40, 3)) * scale
+    theta1 = theta0 + rng.normal(size=(40, 3)) * 0.3 * scale
+    w = incremental_rotation(theta0, theta1)
+    lhs = rotation_matrices(w) @ rotation_matrices(theta0)
+    np.testing.assert_allclose(lhs, rotation_matrices(theta1), atol=2e-15)
