@@ -87,6 +87,28 @@ def same_member_neighbours(x, member, radius) -> NeighbourList:
                          xij=np.ascontiguousarray(nl.xij[keep]), r=np.ascontiguousarray(nl.r[keep]))
 
 
+@njit(cache=True)
+def _relative_drift(x, x_build, group, count):
+    """max_i |d_i - mean of d over member(i)|, d = x - x_build (one pass; called every coupled
+    step, where the numpy form's dozen small calls cost 25-250 us)."""
+    n, dim = x.shape
+    mean = np.zeros((count.shape[0], dim))
+    for i in range(n):
+        for a in range(dim):
+            mean[group[i], a] += x[i, a] - x_build[i, a]
+    for g in range(count.shape[0]):
+        for a in range(dim):
+            mean[g, a] /= count[g]
+    worst = 0.0
+    for i in range(n):
+        s = 0.0
+        for a in range(dim):
+            d = x[i, a] - x_build[i, a] - mean[group[i], a]
+            s += d * d
+        worst = max(worst, s)
+    return np.sqrt(worst)
+
+
 class SameMemberPairs:
     """Cached topology of eq 36's pairs (P_i cap G): CSR ``ptr``, ``idx`` over the solid
     particles, built with a Verlet skin (module notes)."""
@@ -97,17 +119,15 @@ class SameMemberPairs:
         self.member = np.ascontiguousarray(member, dtype=np.int64)
         self.radius, self.skin = float(radius), float(skin)
         _, inverse, counts = np.unique(self.member, return_inverse=True, return_counts=True)
-        self._group, self._count = inverse.ravel(), counts.astype(float)
+        self._group = np.ascontiguousarray(inverse.ravel(), dtype=np.int64)
+        self._count = counts.astype(float)
         self.ptr = self.idx = self.x_build = None
         self.builds = 0   # how many times the list was (re)built
 
     def _drift(self, x) -> float:
         """Largest displacement since the build, less the mean displacement of its member."""
-        d = x - self.x_build
-        mean = np.stack([np.bincount(self._group, weights=d[:, a], minlength=len(self._count))
-                         for a in range(d.shape[1])], axis=1) / self._count[:, None]
-        rel = d - mean[self._group]
-        return float(np.sqrt(np.einsum("ij,ij->i", rel, rel).max())) if len(x) else 0.0
+        return _relative_drift(np.ascontiguousarray(x, dtype=float), self.x_build, self._group,
+                               self._count) if len(x) else 0.0
 
     def needs_rebuild(self, x) -> bool:
         return self.x_build is None or self.x_build.shape != x.shape or \
@@ -214,12 +234,25 @@ def volume_ratio_increment(x, du, vol, member, *, h, radius, kind, pairs=None):
 
 def renormalise_per_element(kappa, element, element_strain):
     """kappa_i := |G| (1 + eps_e) / sum_G kappa * kappa_i for each element e (eq 39)."""
+    element = np.ascontiguousarray(element, dtype=np.int64)
     n_elem = max(int(element.max()) + 1, len(element_strain)) if len(element) else 0
     if len(element_strain) < n_elem:
         raise ValueError(f"move_solids: element_strain has {len(element_strain)} entries, "
                          f"the solid particles name element {n_elem - 1}")
-    size = np.bincount(element, minlength=n_elem).astype(float)
-    total = np.bincount(element, weights=kappa, minlength=n_elem)
-    scale = np.where(total > 0, size * (1.0 + np.asarray(element_strain)[:n_elem]) /
-                     np.where(total > 0, total, 1.0), 1.0)
-    return kappa * scale[element]
+    out = np.empty(len(kappa))
+    _renormalise(np.ascontiguousarray(kappa, dtype=float), element,
+                 np.ascontiguousarray(element_strain, dtype=float), n_elem, out)
+    return out
+
+
+@njit(cache=True)
+def _renormalise(kappa, element, strain, n_elem, out):
+    size = np.zeros(n_elem)
+    total = np.zeros(n_elem)
+    for i in range(kappa.shape[0]):
+        size[element[i]] += 1.0
+        total[element[i]] += kappa[i]
+    for e in range(n_elem):     # an element without particles keeps scale 1
+        total[e] = size[e] * (1.0 + strain[e]) / total[e] if total[e] > 0 else 1.0
+    for i in range(kappa.shape[0]):
+        out[i] = kappa[i] * total[element[i]]
