@@ -47,7 +47,11 @@ def support_radius(kind: int, h: float) -> float:
     raise ValueError(f"fluid.kernel: unknown kernel code {kind}; valid codes {sorted(KERNELS.values())}")
 
 
-@njit(cache=True)
+#: The functions below are inlined into the pair loops (numba IR inlining), so that with a
+#: literal kind (operators._pair_geometry) the normalisation hoists out of the loop and the
+#: cut-off test becomes a select: the passes compute W and F from the positions
+#: (neighbours.py), and a call per pair made a 3D pass 1.6x slower.
+@njit(cache=True, inline="always")
 def _normalisation(h, dim, kind):
     if kind == WENDLAND_C2:
         if dim == 2:
@@ -58,7 +62,7 @@ def _normalisation(h, dim, kind):
     return 1.0 / (120.0 * math.pi * h * h * h)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kernel_w(r, h, dim, kind):
     """W(r, h) of the chosen kernel in `dim` dimensions (zero outside the support)."""
     q = r / h
@@ -81,7 +85,7 @@ def kernel_w(r, h, dim, kind):
     return a * s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kernel_dwdr(r, h, dim, kind):
     """dW/dr (<= 0) of the chosen kernel in `dim` dimensions (zero outside the support)."""
     q = r / h
@@ -104,7 +108,7 @@ def kernel_dwdr(r, h, dim, kind):
     return a * s / h
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kernel_gradient_factor(r, h, dim, kind):
     """F(r) = -W'(r) / r >= 0, so that grad_i W(|x_j - x_i|) = F(r) (x_j - x_i); finite at r = 0.
 

@@ -37,6 +37,8 @@ from numba import njit, prange
 
 from . import workspace as _ws
 from .kernel import FASTMATH
+from .neighbours import pair_vector
+from .operators import _pass_args
 
 FULL_INVERSE = 0
 CORRECTED = 1
@@ -54,21 +56,26 @@ def laplacian_code(name: str) -> int:
 
 
 @njit(cache=True, inline="always")
-def _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, dim):
+def _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim):
     """Trace-corrected first-order weights of row i (METHOD.md section 1).
 
     lap f_i = c sum_k V_k f_ik [x_ik . gw_ik / r^2 - b . L_i gw_ik],  c = 2d / sum_j V_j x.gw,
     b = sum_j V_j gw_ij (the x_ij . <grad f>_i term of e_ij, with F_ij x_ij = gw_ij).
-    dim is a literal 2 or 3 (see _full_inverse_row).
+    dim is a literal 2 or 3 (see _full_inverse_row); the pair vectors come from the positions
+    xpos (neighbours.pair_vector), gw = F x_ij from the factors gf (operators.KernelGradients).
     """
     b = np.zeros(dim)
     den = 0.0                   # sum_j V_j F_ij r^2 = sum_j V_j x_ij . gw_ij
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, dim)
+        f = gf[p]
+        v = vol[j]
         xg = 0.0
         for a in range(dim):
-            b[a] += v * gw[p, a]
-            xg += xij[p, a] * gw[p, a]
+            g = f * d[a]
+            b[a] += v * g
+            xg += d[a] * g
         den += v * xg
     if den <= 0.0:
         for p in range(ptr[i], ptr[i + 1]):
@@ -80,12 +87,17 @@ def _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, dim):
             bl[c] += b[a] * L[i, a, c]
     c0 = 2.0 * dim / den
     for p in range(ptr[i], ptr[i + 1]):
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, dim)
+        f = gf[p]
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         xg = 0.0
         bg = 0.0
         for a in range(dim):
-            xg += xij[p, a] * gw[p, a]
-            bg += bl[a] * gw[p, a]
-        w[p] = c0 * vol[idx[p]] * (xg / (r[p] * r[p]) - bg) if r[p] > 0.0 else 0.0
+            g = f * d[a]
+            xg += d[a] * g
+            bg += bl[a] * g
+        w[p] = c0 * vol[j] * (xg / r2 - bg) if r2 > 0.0 else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -135,7 +147,7 @@ _Q_EXPONENTS_3D = ((1, 0, 0), (0, 1, 0), (0, 0, 1), (2, 0, 0), (0, 2, 0), (0, 0,
 
 
 @njit(cache=True, inline="always")
-def _moments_2d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
+def _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
     """Distinct moments of row i's full-inverse system (2D), see _full_inverse_row: with
     xi = x_ij / h, rho2 = |xi|^2, u = V (gw . xi) h / rho2 (= V h^2 F, gw = F x_ij) and
     cw = V (x_ij . L_i gw) / rho2^2 (eq 8 scaled by h^4):
@@ -146,15 +158,18 @@ def _moments_2d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
     u20 = u11 = u02 = u30 = u21 = u12 = u03 = 0.0
     c30 = c21 = c12 = c03 = c40 = c31 = c22 = c13 = c04 = 0.0
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
-        x = xij[p, 0] * inv_h
-        y = xij[p, 1] * inv_h
-        g0 = gw[p, 0]
-        g1 = gw[p, 1]
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, 2)
+        f = gf[p]
+        v = vol[j]
+        x = d[0] * inv_h
+        y = d[1] * inv_h
+        g0 = f * d[0]
+        g1 = f * d[1]
         rho2 = x * x + y * y
         if rho2 > 0.0:
             inv = 1.0 / rho2
-            xgt = xij[p, 0] * (l00 * g0 + l01 * g1) + xij[p, 1] * (l10 * g0 + l11 * g1)
+            xgt = d[0] * (l00 * g0 + l01 * g1) + d[1] * (l10 * g0 + l11 * g1)
             cw = v * xgt * inv * inv
             u = v * h * (g0 * x + g1 * y) * inv
         else:
@@ -208,7 +223,7 @@ def _moments_2d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
 
 
 @njit(cache=True, inline="always")
-def _moments_3d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
+def _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
     """The 3D version of _moments_2d: mu[25 a + 5 b + c] = sum u x^a y^b z^c (degrees 2 and 3: 16
     distinct moments), mc[25 a + 5 b + c] = sum cw x^a y^b z^c (degrees 3 and 4: 25) -- the 81 entries
     of the 9 x 9 system hold only these 41 sums."""
@@ -222,19 +237,22 @@ def _moments_3d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
     c400 = c040 = c004 = c310 = c301 = c130 = c031 = c103 = c013 = 0.0
     c220 = c202 = c022 = c211 = c121 = c112 = 0.0
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
-        x = xij[p, 0] * inv_h
-        y = xij[p, 1] * inv_h
-        z = xij[p, 2] * inv_h
-        g0 = gw[p, 0]
-        g1 = gw[p, 1]
-        g2 = gw[p, 2]
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, 3)
+        f = gf[p]
+        v = vol[j]
+        x = d[0] * inv_h
+        y = d[1] * inv_h
+        z = d[2] * inv_h
+        g0 = f * d[0]
+        g1 = f * d[1]
+        g2 = f * d[2]
         rho2 = x * x + y * y + z * z
         if rho2 > 0.0:
             inv = 1.0 / rho2
-            xgt = (xij[p, 0] * (l00 * g0 + l01 * g1 + l02 * g2)
-                   + xij[p, 1] * (l10 * g0 + l11 * g1 + l12 * g2)
-                   + xij[p, 2] * (l20 * g0 + l21 * g1 + l22 * g2))
+            xgt = (d[0] * (l00 * g0 + l01 * g1 + l02 * g2)
+                   + d[1] * (l10 * g0 + l11 * g1 + l12 * g2)
+                   + d[2] * (l20 * g0 + l21 * g1 + l22 * g2))
             cw = v * xgt * inv * inv
             u = v * h * (g0 * x + g1 * y + g2 * z) * inv
         else:
@@ -342,8 +360,8 @@ def _moments_3d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc):
 
 
 @njit(cache=True, inline="always")
-def _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol, negative_limit, w, dim, ns,
-                      bt, rhs, mu, mc):
+def _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative_limit, w,
+                      dim, ns, bt, rhs, mu, mc):
     """Asai 2023 full-inverse weights of row i (eqs 7-11, joint gradient/Hessian form).
 
     With xi = x_ij / h, s = s(xi) (eq 10), q_j = (xi, s / 2) and psi_j = (V gw h, V C s)
@@ -363,9 +381,9 @@ def _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol, negative_limit
     """
     nu = dim + ns
     if dim == 2:
-        _moments_2d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc)
+        _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc)
     else:
-        _moments_3d(i, ptr, idx, xij, gw, vol, L, h, w, mu, mc)
+        _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc)
     for a in range(nu):             # B^T[a, c] = sum_j q_a psi_c
         fa = 1.0 if a < dim else 0.5
         for c in range(nu):
@@ -400,16 +418,19 @@ def _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol, negative_limit
     inv_h = 1.0 / h
     inv_h2 = inv_h * inv_h
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, dim)
+        f = gf[p]
+        v = vol[j]
         cw = w[p]
-        x = xij[p, 0] * inv_h
-        y = xij[p, 1] * inv_h
+        x = d[0] * inv_h
+        y = d[1] * inv_h
         if dim == 2:
-            acc = v * (c0 * gw[p, 0] + c1 * gw[p, 1])
+            acc = v * (c0 * (f * d[0]) + c1 * (f * d[1]))
             acc += cw * (q0 * x * x + q1 * y * y + q3 * x * y)
         else:
-            z = xij[p, 2] * inv_h
-            acc = v * (c0 * gw[p, 0] + c1 * gw[p, 1] + c2 * gw[p, 2])
+            z = d[2] * inv_h
+            acc = v * (c0 * (f * d[0]) + c1 * (f * d[1]) + c2 * (f * d[2]))
             acc += cw * (q0 * x * x + q1 * y * y + q2 * z * z + q3 * x * y + q4 * y * z
                          + q5 * z * x)
         wp = acc * inv_h2
@@ -425,13 +446,16 @@ def _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol, negative_limit
 
 
 @njit(cache=True, inline="always")
-def _morris_row(i, ptr, idx, xij, r, gw, vol, eta2, w, dim):
+def _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim):
     """Morris weights of row i: 2 V_j (x_ij . gw_ij) / (r^2 + eta^2)."""
     for p in range(ptr[i], ptr[i + 1]):
+        j = idx[p]
+        d = pair_vector(xpos, box, i, j, dim)
+        f = gf[p]
         xg = 0.0
         for a in range(dim):
-            xg += xij[p, a] * gw[p, a]
-        w[p] = 2.0 * vol[idx[p]] * xg / (r[p] * r[p] + eta2)
+            xg += d[a] * (f * d[a])
+        w[p] = 2.0 * vol[j] * xg / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + eta2)
 
 
 @njit(cache=True, inline="always")
@@ -447,18 +471,40 @@ def _negative_heavy(i, ptr, w, limit):
     return neg > limit * pos
 
 
+@njit(cache=True, inline="always")
+def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
+                 negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy, dim, ns):
+    """The weights of row i (see _laplacian_weights); dim and ns are literals."""
+    if model == MORRIS or morris_rows[i]:
+        _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
+        return
+    if model == CORRECTED:
+        _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
+        res = 0
+    else:
+        res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
+                                negative_limit, w, dim, ns, bt, rhs, mu, mc)
+        if res == 0:
+            _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
+            fell[i] = 1
+    if res == 2 or (res == 0 and _negative_heavy(i, ptr, w, negative_limit)):
+        _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
+        heavy[i] = 1
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _laplacian_weights(ptr, idx, xij, r, gw, vol, L, h, model, pivot_tol, morris_rows,
+def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
                        negative_limit, w, nblock):
     """Pair weights of the chosen Laplacian model into w; Morris weights in the rows where
     morris_rows is set and in consistent-model rows whose negative weights exceed
     negative_limit x their positive ones.  Returns (full_inverse rows that fell back to
-    corrected, rows switched to Morris for their negative weights).
+    corrected, rows switched to Morris for their negative weights).  Pair vectors from the
+    positions xpos (neighbours.pair_vector), kernel gradients gw = F x_ij from the factors gf.
 
     The rows run in ``nblock`` blocks (a few per thread) that share the small scratch arrays
     of the full-inverse solve: one allocation per block instead of several per row."""
     n = ptr.shape[0] - 1
-    dim = xij.shape[1]
+    dim = xpos.shape[1]
     nu = dim + (3 if dim == 2 else 6)
     fell = np.zeros(n, dtype=np.int64)
     heavy = np.zeros(n, dtype=np.int64)
@@ -469,30 +515,14 @@ def _laplacian_weights(ptr, idx, xij, r, gw, vol, L, h, model, pivot_tol, morris
         mu = np.zeros(125)          # moment tables, flat index (a * 5 + b) * 5 + c
         mc = np.zeros(125)
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
-            if model == MORRIS or morris_rows[i]:
-                _morris_row(i, ptr, idx, xij, r, gw, vol, eta2, w, dim)
-                continue
-            if model == CORRECTED:
-                if dim == 2:
-                    _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, 2)
-                else:
-                    _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, 3)
-                res = 0
-            elif dim == 2:
-                res = _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol,
-                                        negative_limit, w, 2, 3, bt, rhs, mu, mc)
-                if res == 0:
-                    _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, 2)
-                    fell[i] = 1
+            if dim == 2:
+                _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
+                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy,
+                             2, 3)
             else:
-                res = _full_inverse_row(i, ptr, idx, xij, gw, vol, L, h, pivot_tol,
-                                        negative_limit, w, 3, 6, bt, rhs, mu, mc)
-                if res == 0:
-                    _corrected_row(i, ptr, idx, xij, r, gw, vol, L, w, 3)
-                    fell[i] = 1
-            if res == 2 or (res == 0 and _negative_heavy(i, ptr, w, negative_limit)):
-                _morris_row(i, ptr, idx, xij, r, gw, vol, eta2, w, dim)
-                heavy[i] = 1
+                _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
+                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy,
+                             3, 6)
     return fell.sum(), heavy.sum()
 
 
@@ -516,7 +546,7 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
     mask = np.zeros(n, dtype=np.bool_) if morris_rows is None else \
         np.ascontiguousarray(morris_rows, dtype=np.bool_)
     w = _ws.get(workspace, "laplacian.w", nl.nnz)
-    fell, heavy = _laplacian_weights(nl.ptr, nl.idx, nl.xij, nl.r, gw, vol, L, float(h), model,
+    fell, heavy = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
                                      float(pivot_tol), mask, float(negative_limit), w,
                                      min(n, 16 * numba.get_num_threads()))
     out = (w,)

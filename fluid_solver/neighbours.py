@@ -1,4 +1,4 @@
-"""Cell-list neighbour search (numba) producing a CSR neighbour list with pair vectors.
+"""Cell-list neighbour search (numba) producing a CSR neighbour list.
 
 Query particles are the first ``n_query`` rows of ``x``; candidates are *all* rows, so wall ghost
 particles appended after the real ones appear as neighbours of real particles but have no rows
@@ -6,6 +6,13 @@ of their own.  A particle is never its own neighbour.  Pairs with ``r < radius``
 
 Conventions (METHOD.md): ``xij = x_j - x_i`` (minimum image on periodic axes), ``r = |xij|``.
 Within a row, neighbours come in cell order (x fastest), then by index: deterministic.
+
+The list stores the neighbour indices and (a copy of) the positions, not the pair vectors:
+a pair pass recomputes ``xij`` with ``pair_vector`` from the positions, whose rows the solver
+sorts by cell so that the gathers of x_j hit the cache (``NeighbourList.xij`` / ``.r`` still
+give the arrays, computed on access, for tests and reference paths).  In 3D the stored xij and
+r (and the kernel gradients, operators.KernelGradients) were 56 of the ~70 bytes per pair
+that the passes streamed, 10 M pairs at 100k particles.
 
 The grid spans ``[lower, upper]``; it must enclose every row of ``x`` (ghosts included), else
 ``ValueError`` naming the first offending particle.  On periodic axes the box ``[lower, upper]``
@@ -15,8 +22,8 @@ least twice the search radius (otherwise the minimum image is ambiguous).
 Algorithm: counting sort of the particles into cells of edge >= radius / 2; per query particle,
 the number of candidates in its 5^dim cell block (an exact bound on its neighbours); one
 branch-free distance pass over the candidates (read contiguously from cell-sorted positions)
-that records the hits in a scratch buffer; a gather pass that writes idx, xij, r.  Each distance
-is tested once.  Sorting the particle arrays with ``cell_sort_order`` every few steps roughly
+that records the hits in a scratch buffer; a gather pass that writes idx.  Each distance is
+tested once.  Sorting the particle arrays with ``cell_sort_order`` every few steps roughly
 halves the build time in 3D (better locality of the query rows).
 """
 from __future__ import annotations
@@ -24,7 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 from . import workspace as _ws
 
@@ -35,12 +43,17 @@ _PER_RADIUS = 2   # cells per search radius: a 5^dim cell block scans 1.4x (2D) 
 
 @dataclass(frozen=True)
 class NeighbourList:
-    """CSR neighbour list: neighbours of query i are ``idx[ptr[i]:ptr[i+1]]``."""
+    """CSR neighbour list: neighbours of query i are ``idx[ptr[i]:ptr[i+1]]``.
+
+    The pair vectors are not stored: ``pair_vector(x, box, i, j, dim)`` gives x_ij inside a
+    numba pass; ``xij`` / ``r`` compute the (nnz, dim) / (nnz,) arrays on each access (tests,
+    reference paths)."""
     ptr: np.ndarray   # (n_query + 1,) int64
     idx: np.ndarray   # (nnz,) int32 (int64 beyond 2^31 rows), index into all rows of x
                       # (ghosts included); int32 halves the index traffic of the pair loops
-    xij: np.ndarray   # (nnz, dim) float64, x_j - x_i (minimum image if periodic)
-    r: np.ndarray     # (nnz,) float64, |xij|
+    x: np.ndarray     # (n_total, dim) float64, the positions of the search (a copy)
+    box: tuple | None  # None without periodic axes, else 3 floats: the period of each axis
+                       # (0 on open axes and beyond dim); see pair_vector
 
     @property
     def n_query(self) -> int:
@@ -52,7 +65,80 @@ class NeighbourList:
 
     @property
     def dim(self) -> int:
-        return self.xij.shape[1]
+        return self.x.shape[1]
+
+    @property
+    def xij(self) -> np.ndarray:
+        """(nnz, dim) x_j - x_i (minimum image on periodic axes), computed on access."""
+        return pair_vectors(self)[0]
+
+    @property
+    def r(self) -> np.ndarray:
+        """(nnz,) |x_ij|, computed on access."""
+        return pair_vectors(self)[1]
+
+
+def _minimum_image(d0, d1, d2, box):
+    """(d0, d1, d2) wrapped to the minimum image on the axes of ``box`` with a period > 0;
+    numba code only (the overload below)."""
+    raise NotImplementedError
+
+
+@overload(_minimum_image, inline="always")
+def _minimum_image_impl(d0, d1, d2, box):
+    """Chosen by the type of box when a pass is compiled: without periodic axes (box None) the
+    pass has no minimum-image code at all (the branches cost 10-30 % in the heavy passes)."""
+    if isinstance(box, types.NoneType):
+        return lambda d0, d1, d2, box: (d0, d1, d2)
+
+    def wrap(d0, d1, d2, box):
+        return (_wrap_axis(d0, box[0]), _wrap_axis(d1, box[1]), _wrap_axis(d2, box[2]))
+    return wrap
+
+
+@njit(cache=True)
+def _wrap_axis(d, period):
+    """d on a periodic axis (period > 0): its minimum image; else d.  (A call, not inlined
+    into the overload: numba's IR inlining of the branch warned about its SSA form.)"""
+    return d - period * np.rint(d / period) if period > 0.0 else d
+
+
+@njit(cache=True, inline="always")
+def pair_vector(x, box, i, j, dim):
+    """x_ij = x_j - x_i as a 3-tuple (0 third component in 2D), minimum image on the periodic
+    axes (as the search's _min_image; box is NeighbourList.box); dim is a literal 2 or 3."""
+    d0 = x[j, 0] - x[i, 0]
+    d1 = x[j, 1] - x[i, 1]
+    d2 = x[j, 2] - x[i, 2] if dim == 3 else 0.0
+    return _minimum_image(d0, d1, d2, box)
+
+
+@njit(cache=True, inline="always")
+def _pair_vectors_row(i, ptr, idx, x, box, dim, xij, r):
+    for p in range(ptr[i], ptr[i + 1]):
+        d = pair_vector(x, box, i, idx[p], dim)
+        for a in range(dim):
+            xij[p, a] = d[a]
+        r[p] = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+
+
+@njit(cache=True, parallel=True)
+def _pair_vectors(ptr, idx, x, box):
+    n = ptr.shape[0] - 1
+    dim = x.shape[1]
+    xij = np.empty((idx.shape[0], dim))
+    r = np.empty(idx.shape[0])
+    for i in prange(n):
+        if dim == 2:
+            _pair_vectors_row(i, ptr, idx, x, box, 2, xij, r)
+        else:
+            _pair_vectors_row(i, ptr, idx, x, box, 3, xij, r)
+    return xij, r
+
+
+def pair_vectors(nl):
+    """(xij (nnz, dim), r (nnz,)) of every pair of ``nl``, computed from its positions."""
+    return _pair_vectors(nl.ptr, nl.idx, nl.x, nl.box)
 
 
 def _grid(x, radius, lower, upper, periodic, per_radius=1):
@@ -232,28 +318,22 @@ def _scan(x3, xs, rank, c, nc, per, length, start, m, n_query, radius, cand_ptr,
 
 
 @njit(cache=True, parallel=True)
-def _gather(x3, xs, order, per, length, n_query, dim, cand_ptr, buf, ptr, idx, xij, rr):
-    """Write the CSR rows (idx, xij, r) of the neighbours found by _scan."""
+def _gather(order, n_query, cand_ptr, buf, ptr, idx):
+    """Write the CSR rows (idx) of the neighbours found by _scan."""
     for i in prange(n_query):
         b = cand_ptr[i]
-        for k in range(ptr[i + 1] - ptr[i]):
-            s = buf[b + k]
-            p = ptr[i] + k
-            r2 = 0.0
-            for a in range(dim):
-                d = _min_image(xs[s, a] - x3[i, a], per[a], length[a])
-                xij[p, a] = d
-                r2 += d * d
-            idx[p] = order[s]
-            rr[p] = np.sqrt(r2)
+        p0 = ptr[i]
+        for k in range(ptr[i + 1] - p0):
+            idx[p0 + k] = order[buf[b + k]]
 
 
 def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
                      workspace=None) -> NeighbourList:
     """All pairs (i < n_query, j any row, j != i) with |x_j - x_i| < radius, as a CSR list.
 
-    With a ``workspace`` (fluid_solver.workspace) the pair arrays are views of its buffers,
-    valid until the next call with the same workspace."""
+    The list keeps a copy of ``x`` (its pair vectors are computed from it).  With a
+    ``workspace`` (fluid_solver.workspace) the arrays are views of its buffers, valid until the
+    next call with the same workspace."""
     x, dim, lo, length, cell, nc, per = _grid(x, radius, lower, upper, periodic, _PER_RADIUS)
     n_query = int(n_query)
     if not 0 <= n_query <= x.shape[0]:
@@ -279,10 +359,11 @@ def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
     np.cumsum(ptr, out=ptr)
     nnz = int(ptr[-1])
     idx = _ws.get(workspace, "nl.idx", nnz, np.int32 if len(x) < 2 ** 31 else np.int64)
-    xij = _ws.get(workspace, "nl.xij", (nnz, dim))
-    rr = _ws.get(workspace, "nl.r", nnz)
-    _gather(x3, xs, order, per, length, n_query, dim, cand_ptr, buf, ptr, idx, xij, rr)
-    return NeighbourList(ptr=ptr, idx=idx, xij=xij, r=rr)
+    _gather(order, n_query, cand_ptr, buf, ptr, idx)
+    xc = _ws.get(workspace, "nl.x", x.shape)
+    xc[...] = x
+    box = tuple(float(length[a]) if per[a] else 0.0 for a in range(3)) if per.any() else None
+    return NeighbourList(ptr=ptr, idx=idx, x=xc, box=box)
 
 
 def cell_sort_order(x, radius, lower, upper, *, search_grid=False) -> np.ndarray:

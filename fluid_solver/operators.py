@@ -13,6 +13,17 @@ one code path serves both dimensions.
 Conventions: ``xij = x_j - x_i``, ``V_j = m_j / rho_j``, ``gw_ij = grad_i W(|x_ij|)
 = -W'(r) xij / r`` so that ``xij . gw_ij > 0``.
 
+Pair vectors are not stored (neighbours.py): every pass recomputes x_ij from ``nl.x``
+(``neighbours.pair_vector``; cell-sorted rows, so the gathers hit the cache) and the kernel
+gradient as ``gw_ij = F_ij x_ij`` from the one number per pair that is kept, the radial factor
+F_ij = -W'(r_ij)/r_ij (recomputing it too, square root and kernel polynomial, made the
+compute-bound full-inverse weights pass 1.6x slower; with F stored it is 0.9x the old time).
+The ``gw`` argument of the operators is therefore a :class:`KernelGradients` (F per pair, from
+``pair_geometry`` or ``kernel_gradients``), not an (nnz, dim) array; ``np.asarray(gw)`` gives
+that array for tests and inspection.  A pass now streams 12 bytes per pair (index, F) where it
+read up to 60 (index, x_ij, r, gw in 3D); the pair arrays of a step shrink from 68 to 20 bytes
+per pair (index, F, Laplacian weight).
+
 API notes (deviations from / additions to the brief):
 
 * ``correction_matrices(nl, gw, vol, *, min_singular=0.1)``: ``L_i = M_i^{-1}``,
@@ -46,55 +57,147 @@ Elsewhere (same brief):
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 from numba import njit, prange
 
 from . import workspace as _ws
-from .kernel import FASTMATH, kernel_gradient_factor, kernel_w
+from .kernel import FASTMATH, QUINTIC_SPLINE, WENDLAND_C2, kernel_gradient_factor, kernel_w
+from .neighbours import NeighbourList, pair_vector
+
+
+@dataclass(frozen=True, eq=False)
+class KernelGradients:
+    """The kernel gradients gw_ij = F_ij x_ij of the pairs of ``nl``, kept as the radial factor
+    ``f`` (nnz,) F_ij = -W'(r_ij)/r_ij of kernel ``kind`` and smoothing length ``h``; the passes
+    recompute x_ij from ``nl.x`` (module notes).
+
+    ``np.asarray(gw)`` and ``gw[key]`` give the (nnz, dim) array (computed on first use, then
+    kept: tests, reference checks)."""
+    nl: NeighbourList
+    h: float
+    kind: int
+    f: np.ndarray
+    _array: list = field(default_factory=list, repr=False)
+
+    @property
+    def shape(self):
+        return (self.nl.nnz, self.nl.dim)
+
+    def array(self) -> np.ndarray:
+        if not self._array:
+            nl = self.nl
+            self._array.append(_kernel_gradients(nl.ptr, nl.idx, nl.x, nl.box, self.f))
+        return self._array[0]
+
+    def __array__(self, dtype=None, copy=None):
+        a = self.array()
+        return a if dtype is None else a.astype(dtype)
+
+    def __getitem__(self, key):
+        return self.array()[key]
+
+    def __len__(self):
+        return self.nl.nnz
+
+
+def _pass_args(nl, gw):
+    """(ptr, idx, x, box, F) of a pass over nl's pairs with the kernel gradients gw."""
+    if not isinstance(gw, KernelGradients):
+        raise TypeError(f"gw: expected the KernelGradients of pair_geometry or "
+                        f"kernel_gradients (the pair vectors are recomputed in each pass), "
+                        f"got {type(gw).__name__}")
+    if gw.nl is not nl:
+        raise ValueError("gw: these kernel gradients belong to another neighbour list")
+    return nl.ptr, nl.idx, nl.x, nl.box, gw.f
 
 
 @njit(cache=True, inline="always")
-def _kernel_gradient_pair(p, xij, r, h, dim, kind, gw):
-    f = kernel_gradient_factor(r[p], h, dim, kind)
-    for a in range(dim):
-        gw[p, a] = f * xij[p, a]
+def pair_distance(d):
+    """|d| of a pair vector d (a 3-tuple from neighbours.pair_vector)."""
+    return np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+
+
+@njit(cache=True, inline="always")
+def _kernel_gradients_row(i, ptr, idx, x, box, f, dim, gw):
+    for p in range(ptr[i], ptr[i + 1]):
+        d = pair_vector(x, box, i, idx[p], dim)
+        for a in range(dim):
+            gw[p, a] = f[p] * d[a]
 
 
 @njit(cache=True, parallel=True)
-def _kernel_gradients(ptr, xij, r, h, dim, kind):
-    """gw_ij = grad_i W = -W'(r) xij / r for every pair."""
-    nnz = xij.shape[0]
-    gw = np.empty((nnz, dim))
-    for p in prange(nnz):
+def _kernel_gradients(ptr, idx, x, box, f):
+    """gw_ij = grad_i W = -W'(r) xij / r = F_ij x_ij for every pair, (nnz, dim)."""
+    n = ptr.shape[0] - 1
+    dim = x.shape[1]
+    gw = np.empty((idx.shape[0], dim))
+    for i in prange(n):
         if dim == 2:
-            _kernel_gradient_pair(p, xij, r, h, 2, kind, gw)
+            _kernel_gradients_row(i, ptr, idx, x, box, f, 2, gw)
         else:
-            _kernel_gradient_pair(p, xij, r, h, 3, kind, gw)
+            _kernel_gradients_row(i, ptr, idx, x, box, f, 3, gw)
     return gw
 
 
-def kernel_gradients(nl, h, dim, kind):
-    """Kernel gradient of every pair, (nnz, dim)."""
-    return _kernel_gradients(nl.ptr, nl.xij, nl.r, float(h), int(dim), int(kind))
+@njit(cache=True, inline="always")
+def _gradient_factors_row(i, ptr, idx, x, box, h, dim, kind, f):
+    for p in range(ptr[i], ptr[i + 1]):
+        d = pair_vector(x, box, i, idx[p], dim)
+        f[p] = kernel_gradient_factor(pair_distance(d), h, dim, kind)
 
 
 @njit(cache=True, parallel=True)
-def _number_density(ptr, idx, r, vol, h, dim, kind):
+def _gradient_factors(ptr, idx, x, box, h, kind):
+    """F_ij = -W'(r_ij) / r_ij for every pair, (nnz,)."""
+    n = ptr.shape[0] - 1
+    dim = x.shape[1]
+    f = np.empty(idx.shape[0])
+    for i in prange(n):
+        if dim == 2:
+            _gradient_factors_row(i, ptr, idx, x, box, h, 2, kind, f)
+        else:
+            _gradient_factors_row(i, ptr, idx, x, box, h, 3, kind, f)
+    return f
+
+
+def kernel_gradients(nl, h, dim, kind):
+    """Kernel gradients of every pair: a KernelGradients (``np.asarray`` -> (nnz, dim))."""
+    if int(dim) != nl.dim:
+        raise ValueError(f"kernel_gradients: dim {dim} does not match the neighbour list "
+                         f"({nl.dim})")
+    f = _gradient_factors(nl.ptr, nl.idx, nl.x, nl.box, float(h), int(kind))
+    return KernelGradients(nl, float(h), int(kind), f)
+
+
+@njit(cache=True, inline="always")
+def _number_density_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, out):
+    s = vol[i] * w0
+    for p in range(ptr[i], ptr[i + 1]):
+        j = idx[p]
+        s += vol[j] * kernel_w(pair_distance(pair_vector(x, box, i, j, dim)), h, dim, kind)
+    out[i] = s
+
+
+@njit(cache=True, parallel=True)
+def _number_density(ptr, idx, x, box, vol, h, kind):
     """sum_j V_j W_ij + V_i W(0): the number-density proxy of <rho>_i / rho_0 (eq 4)."""
     n = ptr.shape[0] - 1
+    dim = x.shape[1]
     out = np.empty(n)
     w0 = kernel_w(0.0, h, dim, kind)
     for i in prange(n):
-        s = vol[i] * w0
-        for p in range(ptr[i], ptr[i + 1]):
-            s += vol[idx[p]] * kernel_w(r[p], h, dim, kind)
-        out[i] = s
+        if dim == 2:
+            _number_density_row(i, ptr, idx, x, box, vol, h, 2, kind, w0, out)
+        else:
+            _number_density_row(i, ptr, idx, x, box, vol, h, 3, kind, w0, out)
     return out
 
 
 def number_density(nl, vol, h, dim, kind):
     """Number density sum_j V_j W_ij including the self term, (n_query,)."""
-    return _number_density(nl.ptr, nl.idx, nl.r, vol, float(h), int(dim), int(kind))
+    return _number_density(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind))
 
 
 @njit(cache=True)
@@ -151,35 +254,39 @@ def _invert_or_clamp(m, out, limit2, min_singular):
 
 
 @njit(cache=True, inline="always")
-def _correction_row(i, ptr, idx, xij, gw, vol, dim, out, limit2, min_singular):
+def _moment_row(i, ptr, idx, x, box, f, vol, dim):
+    """M_i = sum_j V_j gw_ij (x) x_ij (eq 6)."""
     m = np.zeros((dim, dim))
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
+        j = idx[p]
+        d = pair_vector(x, box, i, j, dim)
+        v = vol[j]
         for a in range(dim):
-            g = v * gw[p, a]
+            g = v * (f[p] * d[a])
             for b in range(dim):
-                m[a, b] += g * xij[p, b]
-    _invert_or_clamp(m, out[i], limit2, min_singular)
+                m[a, b] += g * d[b]
+    return m
 
 
 @njit(cache=True, parallel=True)
-def _correction_matrices(ptr, idx, xij, gw, vol, min_singular):
+def _correction_matrices(ptr, idx, x, box, f, vol, min_singular):
     """L_i = (sum_j V_j gw_ij (x) x_ij)^{-1}, clamped pseudo-inverse where ill-conditioned (eq 6)."""
     n = ptr.shape[0] - 1
-    dim = xij.shape[1]
+    dim = x.shape[1]
     out = np.empty((n, dim, dim))
     limit2 = 1.0 / (min_singular * min_singular)
     for i in prange(n):
         if dim == 2:
-            _correction_row(i, ptr, idx, xij, gw, vol, 2, out, limit2, min_singular)
+            m = _moment_row(i, ptr, idx, x, box, f, vol, 2)
         else:
-            _correction_row(i, ptr, idx, xij, gw, vol, 3, out, limit2, min_singular)
+            m = _moment_row(i, ptr, idx, x, box, f, vol, 3)
+        _invert_or_clamp(m, out[i], limit2, min_singular)
     return out
 
 
 def correction_matrices(nl, gw, vol, *, min_singular=0.1):
     """Bonet-Lok correction matrices L_i (eq 6), (n_query, dim, dim); see module notes."""
-    return _correction_matrices(nl.ptr, nl.idx, nl.xij, gw, vol, float(min_singular))
+    return _correction_matrices(*_pass_args(nl, gw), vol, float(min_singular))
 
 
 @njit(cache=True, inline="always")
@@ -208,29 +315,36 @@ def _sym_min_eigenvalue(m, dim):
 
 
 @njit(cache=True, inline="always")
-def _geometry_row(i, ptr, idx, xij, r, vol, h, dim, kind, w0, gw, L, dens, lam, limit2,
+def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, limit2,
                   min_singular):
     m = np.zeros((dim, dim))
     s = vol[i] * w0
     for p in range(ptr[i], ptr[i + 1]):
-        v = vol[idx[p]]
-        f = kernel_gradient_factor(r[p], h, dim, kind)
-        s += v * kernel_w(r[p], h, dim, kind)
+        j = idx[p]
+        d = pair_vector(x, box, i, j, dim)
+        r = pair_distance(d)
+        fp = kernel_gradient_factor(r, h, dim, kind)
+        f[p] = fp
+        v = vol[j]
+        s += v * kernel_w(r, h, dim, kind)
         for a in range(dim):
-            g = f * xij[p, a]
-            gw[p, a] = g
+            g = fp * d[a]
             for b in range(dim):
-                m[a, b] += v * g * xij[p, b]
+                m[a, b] += v * g * d[b]
     dens[i] = s
     lam[i] = _sym_min_eigenvalue(m, dim)
     _invert_or_clamp(m, L[i], limit2, min_singular)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _pair_geometry(ptr, idx, xij, r, vol, h, dim, kind, min_singular, gw):
-    """kernel gradients (into gw), correction matrices (eq 6), number density and lambda_min
-    of the moment matrix in one pass over the pairs."""
+def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f):
+    """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
+    lambda_min of the moment matrix in one pass over the pairs.  The row code is specialised
+    on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
+    constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
+    per pair measured 1.4x slower)."""
     n = ptr.shape[0] - 1
+    dim = x.shape[1]
     L = np.empty((n, dim, dim))
     dens = np.empty(n)
     lam = np.empty(n)
@@ -238,34 +352,46 @@ def _pair_geometry(ptr, idx, xij, r, vol, h, dim, kind, min_singular, gw):
     lim = 1.0 / (min_singular * min_singular)
     for i in prange(n):
         if dim == 2:
-            _geometry_row(i, ptr, idx, xij, r, vol, h, 2, kind, w0, gw, L, dens, lam, lim,
-                          min_singular)
+            if kind == WENDLAND_C2:
+                _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens, lam,
+                              lim, min_singular)
+            else:
+                _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L, dens,
+                              lam, lim, min_singular)
+        elif kind == WENDLAND_C2:
+            _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
+                          lim, min_singular)
         else:
-            _geometry_row(i, ptr, idx, xij, r, vol, h, 3, kind, w0, gw, L, dens, lam, lim,
-                          min_singular)
-    return gw, L, dens, lam
+            _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens, lam,
+                          lim, min_singular)
+    return L, dens, lam
 
 
 def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=False,
                   workspace=None):
     """(gw, L, number density) = kernel_gradients, correction_matrices, number_density fused
-    into one pass over the pairs (the pair arrays are read once: ~1.5x faster in 3D, where
-    these passes are memory-bound); with ``return_eigenvalue`` also moment_min_eigenvalue.
-    With a ``workspace`` gw is a view of its buffer (valid until the next step)."""
-    gw = _ws.get(workspace, "geometry.gw", (nl.nnz, int(dim)))
-    gw, L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.xij, nl.r, vol, float(h), int(dim),
-                                      int(kind), float(min_singular), gw)
+    into one pass over the pairs; with ``return_eigenvalue`` also moment_min_eigenvalue.
+    With a ``workspace`` the factors F of gw are a view of its buffer (valid until the next
+    step)."""
+    if int(dim) != nl.dim:
+        raise ValueError(f"pair_geometry: dim {dim} does not match the neighbour list "
+                         f"({nl.dim})")
+    f = _ws.get(workspace, "geometry.f", nl.nnz)
+    L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
+                                  float(min_singular), f)
+    gw = KernelGradients(nl, float(h), int(kind), f)
     return (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
 
 
 @njit(cache=True, inline="always")
-def _gradient_row(i, ptr, idx, gw, vol, L, f, dim, out):
+def _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, dim, out):
     acc = np.zeros(dim)
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
-        c = vol[j] * (f[j] - f[i])
+        d = pair_vector(x, box, i, j, dim)
+        c = vol[j] * (f[j] - f[i]) * gf[p]
         for a in range(dim):
-            acc[a] += c * gw[p, a]
+            acc[a] += c * d[a]
     for a in range(dim):
         s = 0.0
         for b in range(dim):
@@ -274,34 +400,36 @@ def _gradient_row(i, ptr, idx, gw, vol, L, f, dim, out):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _gradient(ptr, idx, gw, vol, L, f):
-    """<grad f>_i = L_i sum_j V_j (f_j - f_i) gw_ij (eq 5)."""
+def _gradient(ptr, idx, x, box, gf, vol, L, f):
+    """<grad f>_i = L_i sum_j V_j (f_j - f_i) gw_ij (eq 5), gw_ij = F_ij x_ij (gf = F)."""
     n = ptr.shape[0] - 1
-    dim = gw.shape[1]
+    dim = x.shape[1]
     out = np.empty((n, dim))
     for i in prange(n):
         if dim == 2:
-            _gradient_row(i, ptr, idx, gw, vol, L, f, 2, out)
+            _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, 2, out)
         else:
-            _gradient_row(i, ptr, idx, gw, vol, L, f, 3, out)
+            _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, 3, out)
     return out
 
 
 def gradient(nl, gw, vol, L, f):
     """Corrected gradient of a scalar field f (n_total,), (n_query, dim) (eq 5)."""
-    return _gradient(nl.ptr, nl.idx, gw, vol, L, np.ascontiguousarray(f, dtype=np.float64))
+    return _gradient(*_pass_args(nl, gw), vol, L, np.ascontiguousarray(f, dtype=np.float64))
 
 
 @njit(cache=True, inline="always")
-def _gradient_tensor_row(i, ptr, idx, gw, vol, L, v, dim, out):
+def _gradient_tensor_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     m = v.shape[1]
     acc = np.zeros((m, dim))
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
+        d = pair_vector(x, box, i, j, dim)
+        vf = vol[j] * gf[p]
         for c in range(m):
-            dv = vol[j] * (v[j, c] - v[i, c])
+            dv = vf * (v[j, c] - v[i, c])
             for a in range(dim):
-                acc[c, a] += dv * gw[p, a]
+                acc[c, a] += dv * d[a]
     for c in range(m):
         for a in range(dim):
             s = 0.0
@@ -311,32 +439,34 @@ def _gradient_tensor_row(i, ptr, idx, gw, vol, L, v, dim, out):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _gradient_tensor(ptr, idx, gw, vol, L, v):
+def _gradient_tensor(ptr, idx, x, box, gf, vol, L, v):
     """[i, a, b] = L_i sum_j V_j (v_ja - v_ia) gw_ij (eq 5 per component)."""
     n = ptr.shape[0] - 1
-    dim = gw.shape[1]
+    dim = x.shape[1]
     out = np.empty((n, v.shape[1], dim))
     for i in prange(n):
         if dim == 2:
-            _gradient_tensor_row(i, ptr, idx, gw, vol, L, v, 2, out)
+            _gradient_tensor_row(i, ptr, idx, x, box, gf, vol, L, v, 2, out)
         else:
-            _gradient_tensor_row(i, ptr, idx, gw, vol, L, v, 3, out)
+            _gradient_tensor_row(i, ptr, idx, x, box, gf, vol, L, v, 3, out)
     return out
 
 
 def gradient_tensor(nl, gw, vol, L, v):
     """Corrected gradient of a vector field v (n_total, m): (n_query, m, dim), [i,a,b] = dv_a/dx_b."""
-    return _gradient_tensor(nl.ptr, nl.idx, gw, vol, L, np.ascontiguousarray(v, dtype=np.float64))
+    return _gradient_tensor(*_pass_args(nl, gw), vol, L,
+                            np.ascontiguousarray(v, dtype=np.float64))
 
 
 @njit(cache=True, inline="always")
-def _divergence_row(i, ptr, idx, gw, vol, L, v, dim, out):
+def _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     acc = np.zeros((dim, dim))     # sum_j V_j gw_a (v_j - v_i)_b
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
-        vj = vol[j]
+        d = pair_vector(x, box, i, j, dim)
+        vf = vol[j] * gf[p]
         for a in range(dim):
-            g = vj * gw[p, a]
+            g = vf * d[a]
             for b in range(dim):
                 acc[a, b] += g * (v[j, b] - v[i, b])
     s = 0.0
@@ -347,22 +477,22 @@ def _divergence_row(i, ptr, idx, gw, vol, L, v, dim, out):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _divergence(ptr, idx, gw, vol, L, v):
+def _divergence(ptr, idx, x, box, gf, vol, L, v):
     """<div v>_i = sum_j V_j (v_j - v_i) . (L_i gw_ij) (eq 5, trace of the gradient)."""
     n = ptr.shape[0] - 1
-    dim = gw.shape[1]
+    dim = x.shape[1]
     out = np.empty(n)
     for i in prange(n):
         if dim == 2:
-            _divergence_row(i, ptr, idx, gw, vol, L, v, 2, out)
+            _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, 2, out)
         else:
-            _divergence_row(i, ptr, idx, gw, vol, L, v, 3, out)
+            _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, 3, out)
     return out
 
 
 def divergence(nl, gw, vol, L, v):
     """Corrected divergence of a vector field v (n_total, dim), (n_query,)."""
-    return _divergence(nl.ptr, nl.idx, gw, vol, L, np.ascontiguousarray(v, dtype=np.float64))
+    return _divergence(*_pass_args(nl, gw), vol, L, np.ascontiguousarray(v, dtype=np.float64))
 
 
 def reference_number_density(dx, h, dim, kind):
@@ -377,26 +507,23 @@ def reference_number_density(dx, h, dim, kind):
 
 
 @njit(cache=True, parallel=True)
-def _moment_min_eigenvalue(ptr, idx, xij, gw, vol):
+def _moment_min_eigenvalue(ptr, idx, x, box, f, vol):
     """Smallest eigenvalue of the symmetric part of M_i = L_i^{-1} = sum_j V_j gw_ij (x) x_ij."""
     n = ptr.shape[0] - 1
-    dim = xij.shape[1]
+    dim = x.shape[1]
     out = np.empty(n)
     for i in prange(n):
-        m = np.zeros((dim, dim))
-        for p in range(ptr[i], ptr[i + 1]):
-            v = vol[idx[p]]
-            for a in range(dim):
-                for b in range(dim):
-                    m[a, b] += v * gw[p, a] * xij[p, b]
-        out[i] = _sym_min_eigenvalue(m, dim)
+        if dim == 2:
+            out[i] = _sym_min_eigenvalue(_moment_row(i, ptr, idx, x, box, f, vol, 2), 2)
+        else:
+            out[i] = _sym_min_eigenvalue(_moment_row(i, ptr, idx, x, box, f, vol, 3), 3)
     return out
 
 
 def moment_min_eigenvalue(nl, gw, vol):
     """lambda_min of sym(L_i^{-1}) per query particle: ~1 inside the fluid, ~0.5 at a flat free
     surface, ~0 for isolated particles (METHOD.md's eigenvalue criterion)."""
-    return _moment_min_eigenvalue(nl.ptr, nl.idx, nl.xij, gw, vol)
+    return _moment_min_eigenvalue(*_pass_args(nl, gw), vol)
 
 
 def free_surface(density, *, reference, threshold, min_eigenvalue=None, eigen_threshold=0.65,

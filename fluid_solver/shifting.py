@@ -26,7 +26,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .kernel import FASTMATH, kernel_w
+from .kernel import FASTMATH, QUINTIC_SPLINE, WENDLAND_C2, kernel_w
+from .neighbours import pair_vector
+from .operators import _pass_args, pair_distance
 
 
 @njit(cache=True, inline="always")
@@ -66,39 +68,50 @@ def _shift_from_gradient(i, gc, v, dt, h, dim, cap, surface, near, L, A, uref, o
 
 
 @njit(cache=True, inline="always")
-def _shift_row(i, ptr, idx, r, gw, vol, L, v, dt, h, dim, kind, wdx, cap, surface, near, A, uref,
-               out):
-    """OPS displacement of particle i; dim is a literal 2 or 3 (constant trip counts)."""
+def _shift_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, wdx, cap, surface, near,
+               A, uref, out):
+    """OPS displacement of particle i; dim and kind are literals (constant trip counts, the
+    kernel's constants hoisted out of the pair loop; operators._pair_geometry)."""
     gc = np.zeros(dim)                      # grad C_i
     for p in range(ptr[i], ptr[i + 1]):
-        ratio = kernel_w(r[p], h, dim, kind) / wdx
-        c = vol[idx[p]] * (1.0 + 0.2 * ratio ** 4)
+        j = idx[p]
+        d = pair_vector(x, box, i, j, dim)
+        ratio = kernel_w(pair_distance(d), h, dim, kind) / wdx
+        c = vol[j] * (1.0 + 0.2 * ratio ** 4) * gf[p]
         for a in range(dim):
-            gc[a] += c * gw[p, a]
+            gc[a] += c * d[a]
     _shift_from_gradient(i, gc, v, dt, h, dim, cap, surface, near, L, A, uref, out)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _ops_shift(ptr, idx, r, gw, vol, L, v, dt, h, dx, dim, kind, surface, near, A, max_fraction,
+def _ops_shift(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surface, near, A, max_fraction,
                uref):
     """OPS displacement of every query particle (METHOD.md section 1)."""
     n = ptr.shape[0] - 1
+    dim = x.shape[1]
     out = np.empty((n, dim))
     wdx = kernel_w(dx, h, dim, kind)
     cap = max_fraction * dx
     for i in prange(n):
         if dim == 2:
-            _shift_row(i, ptr, idx, r, gw, vol, L, v, dt, h, 2, kind, wdx, cap, surface, near, A,
-                       uref, out)
+            if kind == WENDLAND_C2:
+                _shift_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2, WENDLAND_C2, wdx, cap,
+                           surface, near, A, uref, out)
+            else:
+                _shift_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2, QUINTIC_SPLINE, wdx,
+                           cap, surface, near, A, uref, out)
+        elif kind == WENDLAND_C2:
+            _shift_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, WENDLAND_C2, wdx, cap,
+                       surface, near, A, uref, out)
         else:
-            _shift_row(i, ptr, idx, r, gw, vol, L, v, dt, h, 3, kind, wdx, cap, surface, near, A,
-                       uref, out)
+            _shift_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, QUINTIC_SPLINE, wdx, cap,
+                       surface, near, A, uref, out)
     return out
 
 
 @njit(cache=True, inline="always")
-def _shift_corrected_row(i, ptr, idx, r, gw, vol, L, v, dt, h, dim, kind, wdx, cap, surface,
-                         near, A, uref, still, plain, dr, corr):
+def _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, wdx, cap,
+                         surface, near, A, uref, still, plain, dr, corr):
     """_shift_row and the field correction of v, corr_i = <grad v>_i dr_i (eq 5 per
     component), from one pass over the pairs; dr_i = 0 where still[i], corr_i = 0 there and
     where plain[i]."""
@@ -106,15 +119,16 @@ def _shift_corrected_row(i, ptr, idx, r, gw, vol, L, v, dt, h, dim, kind, wdx, c
     acc = np.zeros((dim, dim))              # sum_j V_j (v_j - v_i)_c gw_ij,a
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
-        vj = vol[j]
-        ratio = kernel_w(r[p], h, dim, kind) / wdx
-        c = vj * (1.0 + 0.2 * ratio ** 4)
+        d = pair_vector(x, box, i, j, dim)
+        vf = vol[j] * gf[p]
+        ratio = kernel_w(pair_distance(d), h, dim, kind) / wdx
+        c = vf * (1.0 + 0.2 * ratio ** 4)
         for a in range(dim):
-            gc[a] += c * gw[p, a]
+            gc[a] += c * d[a]
         for cc in range(dim):
-            dv = vj * (v[j, cc] - v[i, cc])
+            dv = vf * (v[j, cc] - v[i, cc])
             for a in range(dim):
-                acc[cc, a] += dv * gw[p, a]
+                acc[cc, a] += dv * d[a]
     if still[i]:
         for a in range(dim):
             dr[i, a] = 0.0
@@ -133,22 +147,41 @@ def _shift_corrected_row(i, ptr, idx, r, gw, vol, L, v, dt, h, dim, kind, wdx, c
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _ops_shift_corrected(ptr, idx, r, gw, vol, L, v, dt, h, dx, dim, kind, surface, near, A,
+def _ops_shift_corrected(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surface, near, A,
                          max_fraction, uref, still, plain):
     """OPS displacement and velocity correction of every query particle."""
     n = ptr.shape[0] - 1
+    dim = x.shape[1]
     dr = np.empty((n, dim))
     corr = np.empty((n, dim))
     wdx = kernel_w(dx, h, dim, kind)
     cap = max_fraction * dx
     for i in prange(n):
         if dim == 2:
-            _shift_corrected_row(i, ptr, idx, r, gw, vol, L, v, dt, h, 2, kind, wdx, cap,
-                                 surface, near, A, uref, still, plain, dr, corr)
+            if kind == WENDLAND_C2:
+                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2, WENDLAND_C2,
+                                     wdx, cap, surface, near, A, uref, still, plain, dr, corr)
+            else:
+                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
+                                     QUINTIC_SPLINE, wdx, cap, surface, near, A, uref, still,
+                                     plain, dr, corr)
+        elif kind == WENDLAND_C2:
+            _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, WENDLAND_C2, wdx,
+                                 cap, surface, near, A, uref, still, plain, dr, corr)
         else:
-            _shift_corrected_row(i, ptr, idx, r, gw, vol, L, v, dt, h, 3, kind, wdx, cap,
-                                 surface, near, A, uref, still, plain, dr, corr)
+            _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, QUINTIC_SPLINE,
+                                 wdx, cap, surface, near, A, uref, still, plain, dr, corr)
     return dr, corr
+
+
+def _check_kernel(nl, gw, h, dim, kind):
+    """The pass arguments of nl and gw (operators._pass_args) and (h, kind), which must agree
+    with those of gw."""
+    args = _pass_args(nl, gw)
+    if (float(h), int(kind), int(dim)) != (gw.h, gw.kind, nl.dim):
+        raise ValueError(f"ops_shift: h, kind, dim = {h}, {kind}, {dim} differ from those of the "
+                         f"kernel gradients ({gw.h}, {gw.kind}, {nl.dim})")
+    return args + (float(h), int(kind))
 
 
 def _check_shift_params(A, max_fraction):
@@ -168,9 +201,9 @@ def ops_shift(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask, near_sur
     near = np.ascontiguousarray(near_surface_mask, dtype=np.bool_)
     if surface.shape != (n,) or near.shape != (n,):
         raise ValueError(f"ops_shift: surface masks must have shape ({n},)")
-    return _ops_shift(nl.ptr, nl.idx, nl.r, gw, vol, L, np.ascontiguousarray(v, dtype=np.float64),
-                      float(dt), float(h), float(dx), int(dim), int(kind), surface, near,
-                      float(A), float(max_fraction), -1.0 if speed is None else float(speed))
+    return _ops_shift(*_check_kernel(nl, gw, h, dim, kind), vol, L,
+                      np.ascontiguousarray(v, dtype=np.float64), float(dt), float(dx), surface,
+                      near, float(A), float(max_fraction), -1.0 if speed is None else float(speed))
 
 
 def ops_shift_corrected(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask,
@@ -191,7 +224,6 @@ def ops_shift_corrected(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask
     v = np.ascontiguousarray(v, dtype=np.float64)
     if v.shape != (len(vol), dim):
         raise ValueError(f"ops_shift_corrected: v must have shape ({len(vol)}, {dim})")
-    return _ops_shift_corrected(nl.ptr, nl.idx, nl.r, gw, vol, L, v, float(dt), float(h),
-                                float(dx), int(dim), int(kind), *masks[:2], float(A),
-                                float(max_fraction), -1.0 if speed is None else float(speed),
-                                *masks[2:])
+    return _ops_shift_corrected(*_check_kernel(nl, gw, h, dim, kind), vol, L, v, float(dt),
+                                float(dx), *masks[:2], float(A), float(max_fraction),
+                                -1.0 if speed is None else float(speed), *masks[2:])

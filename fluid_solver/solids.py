@@ -83,8 +83,7 @@ def same_member_neighbours(x, member, radius) -> NeighbourList:
     keep = member[nl.idx] == member[rows]
     ptr = np.zeros(len(x) + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows[keep], minlength=len(x)), out=ptr[1:])
-    return NeighbourList(ptr=ptr, idx=np.ascontiguousarray(nl.idx[keep]),
-                         xij=np.ascontiguousarray(nl.xij[keep]), r=np.ascontiguousarray(nl.r[keep]))
+    return NeighbourList(ptr=ptr, idx=np.ascontiguousarray(nl.idx[keep]), x=nl.x, box=nl.box)
 
 
 @njit(cache=True)

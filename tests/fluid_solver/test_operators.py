@@ -394,7 +394,9 @@ def test_ops_shift_reduces_disorder():
 def test_pair_geometry_equals_separate_operators(dim):
     c = Cloud(10 if dim == 2 else 6, dim, kind=QUINTIC_SPLINE)
     gw, L, dens = pair_geometry(c.nl, c.vol, c.h, dim, c.kind)
-    np.testing.assert_allclose(gw, c.gw, rtol=1e-13, atol=0)
+    # the kernel polynomial is inlined into the fastmath pass: round-off of the quintic's
+    # cancellation near the cut-off (gradients ~1e-8 of the largest) differs in the last bits
+    np.testing.assert_allclose(gw, c.gw, rtol=1e-13, atol=1e-15 * np.abs(c.gw).max())
     np.testing.assert_allclose(L, c.L, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(dens, number_density(c.nl, c.vol, c.h, dim, c.kind), rtol=1e-13)
 
