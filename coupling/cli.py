@@ -64,4 +64,5 @@ def participant_main(name: str, make_adapter, argv=None) -> int:
     return run_participant(name=name, run_id=run_id, endpoints=endpoints,
                            make_adapter=lambda tr: make_adapter(scene, tr),
                            handshake_timeout=scene.transport.handshake_timeout,
-                           idle_timeout=scene.transport.step_timeout + 30.0)
+                           idle_timeout=max(scene.transport.step_timeout,
+                                            scene.transport.first_steps_timeout) + 30.0)

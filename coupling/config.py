@@ -124,6 +124,14 @@ class TransportParams:
         gt=0.0))
     step_timeout: float = field(default=120.0, metadata=_m(
         "seconds one phase may take before the run is stopped", gt=0.0))
+    first_steps_timeout: float = field(default=900.0, metadata=_m(
+        "the same for the phases of steps 0-2, which compile the numba kernels when the "
+        "cache is cold (about 2-3 min on 2 cores; more on a loaded machine)", gt=0.0))
+
+    def phase_timeout(self, step: int) -> float:
+        """Seconds the phase of ``step`` may take (``first_steps_timeout`` for steps 0-2)."""
+        return max(self.step_timeout, self.first_steps_timeout) if step <= 2 else \
+            self.step_timeout
 
     def check(self, scene):
         if self.mode == "client" and not self.router:

@@ -151,7 +151,7 @@ class Coordinator:
         if not self.scene.output.fields:
             return
         msg = self._msg("phase", step, t, {"phase": "output"})
-        sent = [(p, self.tr.send(p, msg, timeout=self.scene.transport.step_timeout))
+        sent = [(p, self.tr.send(p, msg, timeout=self.scene.transport.phase_timeout(step)))
                 for p in self.parts]
         for p, pending in sent:
             self.out.write_frame(p, step, t, self.tr.collect(pending, expect="ack").body
@@ -164,7 +164,7 @@ class Coordinator:
         w0 = time.perf_counter()
         pending = self.tr.send(proc, self._msg("phase", step, step * self.scene.scene.dt,
                                                {"phase": phase, "monitors": names}),
-                               timeout=self.scene.transport.step_timeout)
+                               timeout=self.scene.transport.phase_timeout(step))
         return _Job(proc=proc, phase=phase, step=step, pending=pending, w0=w0)
 
     def _collect(self, job, which, values):

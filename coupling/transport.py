@@ -186,7 +186,8 @@ class Transport:
             msg = pending.msg
             raise TransportTimeout(f"process {pending.target!r} did not answer {msg.type!r} "
                                    f"{msg.body.get('phase', '')} within {pending.timeout:.0f} s "
-                                   f"(it is {state}; transport.step_timeout)")
+                                   f"(it is {state}; transport.step_timeout, "
+                                   f"transport.first_steps_timeout for steps 0-2)")
         return got
 
     def request(self, target: str, msg: Message, *, timeout: float, expect=None) -> Message:

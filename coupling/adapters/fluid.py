@@ -136,7 +136,7 @@ class FluidAdapter:
             raise RuntimeError(f"the structure's motion of step {step} was applied already")
         c0 = time.perf_counter()
         msg = self.tr.receive(self.sub, expect="motion", step=step,
-                              timeout=self.scene.transport.step_timeout,
+                              timeout=self.scene.transport.phase_timeout(step),
                               where=self.tr.keys.motion, partner="structure")
         c1 = time.perf_counter()
         b = msg.body

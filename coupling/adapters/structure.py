@@ -78,7 +78,7 @@ class StructureAdapter:
             if self.coupled:
                 c0 = time.perf_counter()
                 msg = self.tr.receive(self.sub, expect="loads", step=step,
-                                      timeout=self.scene.transport.step_timeout,
+                                      timeout=self.scene.transport.phase_timeout(step),
                                       where=self.tr.keys.loads, partner="fluid")
                 c1 = time.perf_counter()
                 self.nodal = assemble_nodal_loads(msg.body["element_loads"], self.model.elements,

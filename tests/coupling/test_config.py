@@ -130,3 +130,12 @@ def test_launch_reports_config_error_without_traceback(tmp_path):
     assert r.returncode == 2
     assert "fluid.laplacian" in r.stderr and "Traceback" not in r.stderr + r.stdout
     assert not (tmp_path / "o").exists()
+
+
+def test_first_steps_get_the_compile_timeout():
+    """Steps 0-2 compile the numba kernels on a cold cache (minutes): they get
+    transport.first_steps_timeout, later steps transport.step_timeout."""
+    from coupling.config import TransportParams
+    tp = TransportParams(step_timeout=5.0, first_steps_timeout=600.0)
+    assert [tp.phase_timeout(s) for s in (0, 1, 2, 3, 50)] == [600.0, 600.0, 600.0, 5.0, 5.0]
+    assert TransportParams(step_timeout=1000.0).phase_timeout(1) == 1000.0
