@@ -107,17 +107,20 @@ def generate_member_particles(model: FrameModel, dx: float, *, members=None) -> 
                            offset0=cat["offset0"])
 
 
+@njit(cache=True, inline="always")
+def _rodrigues_coefficients(t2):
+    """a = sin t / t, b = (1 - cos t) / t^2 of exp([w]x) = I + a K + b K K, t^2 = |w|^2;
+    series to O(t^6) below t = 1e-4 (error below 1e-20)."""
+    if t2 < 1e-8:
+        return 1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    t = np.sqrt(t2)
+    return np.sin(t) / t, (1.0 - np.cos(t)) / t2
+
+
 @njit(cache=True)
 def _rotate(w0, w1, w2, r0, r1, r2):
     """R(w) r by Rodrigues: r + a w x r + b w x (w x r), a = sin t/t, b = (1 - cos t)/t^2."""
-    t2 = w0 * w0 + w1 * w1 + w2 * w2
-    if t2 < 1e-8:                      # series to O(t^6): error below 1e-20
-        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
-        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-    else:
-        t = np.sqrt(t2)
-        a = np.sin(t) / t
-        b = (1.0 - np.cos(t)) / t2
+    a, b = _rodrigues_coefficients(w0 * w0 + w1 * w1 + w2 * w2)
     c0 = w1 * r2 - w2 * r1
     c1 = w2 * r0 - w0 * r2
     c2 = w0 * r1 - w1 * r0
@@ -186,15 +189,9 @@ def rotation_matrices(theta: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, inline="always")
 def _exp_so3(t0, t1, t2, R):
-    """R = exp([t]x) (Rodrigues), series below |t| = 1e-4 as ``rotation_matrices``."""
+    """R = exp([t]x) (Rodrigues, as ``rotation_matrices``)."""
     t2s = t0 * t0 + t1 * t1 + t2 * t2
-    if t2s < 1e-8:
-        a = 1.0 - t2s / 6.0 + t2s * t2s / 120.0
-        b = 0.5 - t2s / 24.0 + t2s * t2s / 720.0
-    else:
-        t = np.sqrt(t2s)
-        a = np.sin(t) / t
-        b = (1.0 - np.cos(t)) / t2s
+    a, b = _rodrigues_coefficients(t2s)
     # I + a K + b K K with K = [t]x;  K K = t t^T - |t|^2 I
     R[0, 0] = 1.0 + b * (t0 * t0 - t2s)
     R[1, 1] = 1.0 + b * (t1 * t1 - t2s)
