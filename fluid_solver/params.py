@@ -89,10 +89,11 @@ class ShiftingParams:
 class PressureSolverParams:
     """Linear solver for the pressure Poisson equation (eq 4); see fluid_solver.pressure_solvers."""
     method: str = field(default="auto", metadata=_m(
-        "Krylov method; auto: cg for laplacian = 'morris' (symmetric matrix), else bicgstab",
+        "Krylov method; auto: cg for laplacian = 'morris' (symmetric matrix; bicgstab with "
+        "preconditioner = 'ilu'), else bicgstab",
         choices=("auto", "bicgstab", "gmres", "cg")))
     preconditioner: str = field(default="auto", metadata=_m(
-        "preconditioner; auto: ilu below 2000 unknowns, else amg (Ruge-Stuben hierarchy from "
+        "preconditioner; auto: ilu below 2000 unknowns (amg for cg), else amg (Ruge-Stuben hierarchy from "
         "pyamg, V-cycle and Krylov loop in numba, hierarchy reused over steps); pyamg: pyamg's "
         "own V-cycle through scipy's Krylov loops (the former path, about 2x slower)",
         choices=("auto", "amg", "pyamg", "ilu", "jacobi", "none")))
@@ -160,6 +161,10 @@ class FluidParams:
             raise ValueError(f"periodic: expected {scene.dimension} entries")
         if self.periodic is not None and self.tank is None:
             raise ValueError("periodic: periodic axes need [fluid.tank] to give the period")
+        if self.pressure_solver.method == "cg" and self.pressure_solver.preconditioner == "ilu":
+            raise ValueError("pressure_solver.preconditioner: 'ilu' is not symmetric, so CG "
+                             "(pressure_solver.method = 'cg') cannot use it; choose 'amg', "
+                             "'pyamg', 'jacobi' or 'none', or method 'bicgstab'")
         if self.pressure_solver.method == "cg" and self.laplacian != "morris":
             raise ValueError(f"pressure_solver.method: 'cg' needs a symmetric PPE matrix, which "
                              f"only laplacian = 'morris' gives (got {self.laplacian!r}); use "

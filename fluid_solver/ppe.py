@@ -230,21 +230,21 @@ def _find(parent, u):
 
 
 @njit(cache=True)
-def _strong_components(indptr, indices, strong):
-    """Connected components of the undirected graph of the strong entries (union-find; scipy's
-    connected_components needs the graph as a new sparse matrix, which cost more than this)."""
-    m = indptr.shape[0] - 1
-    parent = np.arange(m)
-    for u in range(m):
-        for k in range(indptr[u], indptr[u + 1]):
-            if strong[k]:
-                a = _find(parent, u)
-                b = _find(parent, indices[k])
-                if a != b:
-                    if a < b:
-                        parent[b] = a
-                    else:
-                        parent[a] = b
+def _union(parent, a, b):
+    """Join the sets of a and b; the root is the smaller index (a component's root is then its
+    first row, whatever the order of the unions)."""
+    a = _find(parent, a)
+    b = _find(parent, b)
+    if a < b:
+        parent[b] = a
+    elif b < a:
+        parent[a] = b
+
+
+@njit(cache=True)
+def _labels(parent):
+    """Component labels 0..ncomp-1 in the order of the components' first rows."""
+    m = parent.shape[0]
     label = np.empty(m, dtype=np.int64)
     ncomp = 0
     for u in range(m):
@@ -257,7 +257,65 @@ def _strong_components(indptr, indices, strong):
     return ncomp, label
 
 
-def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=None):
+@njit(cache=True)
+def _strong_components(indptr, indices, strong):
+    """Connected components of the undirected graph of the strong entries (union-find; scipy's
+    connected_components needs the graph as a new sparse matrix, which cost more than this)."""
+    parent = np.arange(indptr.shape[0] - 1)
+    for u in range(parent.shape[0]):
+        for k in range(indptr[u], indptr[u + 1]):
+            if strong[k]:
+                _union(parent, u, indices[k])
+    return _labels(parent)
+
+
+@njit(cache=True, parallel=True)
+def _crossing_rows(indptr, indices, strong, label):
+    """Rows with a strong entry into another component of ``label``."""
+    m = indptr.shape[0] - 1
+    out = np.zeros(m, dtype=np.bool_)
+    for u in prange(m):
+        lu = label[u]
+        for k in range(indptr[u], indptr[u + 1]):
+            if strong[k] and label[indices[k]] != lu:
+                out[u] = True
+                break
+    return out
+
+
+@njit(cache=True)
+def _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, diag, rel):
+    """The partition of ``_strong_components``, found in two passes: union-find over the strong
+    entries of the AMG fine level (a third of the entries in 2D, a third to a quarter in 3D;
+    their off-diagonals are those of A, so these edges are strong edges of A), then a parallel
+    scan of all strong entries for the few that join two of those components, which a second
+    union-find over the components merges."""
+    m = indptr.shape[0] - 1
+    parent = np.arange(m)
+    for u in range(m):
+        lim = rel * diag[u]
+        for k in range(fptr[u], fptr[u + 1]):
+            j = fidx[k]
+            if j != u and abs(fdat[k]) > lim:
+                _union(parent, u, j)
+    nfine, label = _labels(parent)
+    if nfine == 1:
+        return nfine, label
+    cross = _crossing_rows(indptr, indices, strong, label)
+    top = np.arange(nfine)           # label order = first-row order, so roots stay first rows
+    for u in range(m):
+        if cross[u]:
+            for k in range(indptr[u], indptr[u + 1]):
+                if strong[k]:
+                    _union(top, label[u], label[indices[k]])
+    ncomp, merged = _labels(top)
+    for u in range(m):
+        label[u] = merged[label[u]]
+    return ncomp, label
+
+
+def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=None,
+                     fine=None):
     """Particles of PPE components that touch no Dirichlet particle (singular blocks).
 
     Components are taken over the couplings above 1e-3 of the diagonal.  Small islands (a few
@@ -266,7 +324,8 @@ def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=
     closed one (fluid filling a closed or periodic box) only by its first particle, which fixes
     the pressure level.  Returns the mask over the n_real particles and the member lists of the
     large closed components.  ``stats``: the (|diagonal|, row sum, strong mask) that
-    ``assemble_ppe(..., extras=True)`` computed already.
+    ``assemble_ppe(..., extras=True)`` computed already; ``fine``: its AMG fine level, whose
+    strong entries give most of the components at a third of the cost (same partition).
     """
     m = len(rows)
     out = np.zeros(n_real, dtype=bool)
@@ -275,7 +334,12 @@ def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=
         return out, closed
     diag, rowsum, strong = (_row_stats(indptr, indices, data, ISLAND_STRENGTH) if stats is None
                             else stats)
-    ncomp, label = _strong_components(indptr, indices, strong)
+    if fine is None:
+        ncomp, label = _strong_components(indptr, indices, strong)
+    else:
+        fptr, fidx, fdat = fine[:3]
+        ncomp, label = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat,
+                                                     diag, ISLAND_STRENGTH)
     if ncomp == 1 and np.abs(rowsum.sum()) > 1e-9 * diag.sum():
         return out, closed
     size = np.bincount(label, minlength=ncomp)

@@ -680,17 +680,20 @@ def _nblock():
 
 
 # ----------------------------------------------------------------------------- factory
-def _resolve(kind, n):
+def _resolve(kind, n, method=None):
+    """'auto': ILU below AUTO_AMG_SIZE unknowns, else AMG; always AMG for CG, which needs a
+    symmetric preconditioner (ILU is not: CG with it ran into the 2000-iteration cap on every
+    step of a small Morris dam break, and only the GMRES fallback solved it)."""
     if kind == "auto":
-        return "amg" if n >= AUTO_AMG_SIZE else "ilu"
+        return "amg" if n >= AUTO_AMG_SIZE or method == "cg" else "ilu"
     return kind
 
 
-def make_preconditioner(A, kind):
+def make_preconditioner(A, kind, method=None):
     """A preconditioner for ``A``: an ``_Operator`` (numba paths: amg, jacobi, none), or a scipy
-    LinearOperator (ilu, pyamg)."""
+    LinearOperator (ilu, pyamg); ``method``: the Krylov method it is for (see ``_resolve``)."""
     n = A.shape[0]
-    kind = _resolve(kind, n)
+    kind = _resolve(kind, n, method)
     if kind in ("none", "jacobi"):
         return _Operator(A, kind)
     if kind == "amg":
@@ -730,15 +733,17 @@ class LaggedPreconditioner:
         self.builds = 0
         self.reused = False
 
-    def operator(self, A, rows, n_particles, fine=None):
+    def operator(self, A, rows, n_particles, fine=None, method=None):
         """The preconditioner for ``A``; ``fine``: ``filtered(A)`` when the caller has it
-        already (``ppe.assemble_ppe(..., extras=True)``)."""
+        already (``ppe.assemble_ppe(..., extras=True)``); ``method``: see ``_resolve``."""
         n = A.shape[0]
-        kind = _resolve(self.kind, n)
+        kind = _resolve(self.kind, n, method)
         self.reused = False
         if kind not in ("amg", "pyamg"):
             return make_preconditioner(A, kind)
-        if self._H is not None and self._age < self.max_age and len(self._pos) == n_particles:
+        if (self._H is not None and self._age < self.max_age and len(self._pos) == n_particles
+                and getattr(self._H, "P0", True) is not None):   # a one-level hierarchy (a
+            # direct solve of a tiny system) has no transfer to map: it is rebuilt every step
             pos = self._pos[rows]
             shared = pos >= 0
             if shared.mean() >= self.min_overlap:
@@ -813,6 +818,9 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"fluid.pressure_solver.preconditioner: unknown {preconditioner!r}; "
                          f"choose one of {list(PRECONDITIONERS)}")
+    if method == "cg" and preconditioner == "ilu":
+        raise ValueError("fluid.pressure_solver.preconditioner: 'ilu' is not symmetric, so "
+                         "CG cannot use it; choose 'amg', 'pyamg', 'jacobi' or 'none'")
     A = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     if sorted_indices:
         A.has_sorted_indices = True
@@ -823,17 +831,17 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
         return PPESolution(np.zeros(n), 0, 0.0)
     x0 = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
     if lagged is not None:
-        M = lagged.operator(A, rows, n_particles, fine)
+        M = lagged.operator(A, rows, n_particles, fine, method)
         x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
         lagged.report(iters, ok)
         if not ok and lagged.reused:  # the lagged hierarchy was too stale: rebuild and retry
-            M = lagged.operator(A, rows, n_particles, fine)
+            M = lagged.operator(A, rows, n_particles, fine, method)
             x, iters2, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance,
                                               max_iterations)
             iters += iters2
             lagged.report(iters2, ok)
     else:
-        M = make_preconditioner(A, preconditioner)
+        M = make_preconditioner(A, preconditioner, method)
         x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
     tried = f"{method} + {preconditioner}"
     if not ok and method != "gmres":

@@ -207,7 +207,7 @@ class FluidSolver:
         self._precond = LaggedPreconditioner(params.pressure_solver.preconditioner)
         ps = params.pressure_solver    # 'auto': CG on the symmetric Morris matrix, else BiCGSTAB
         self._ppe_method = ps.method if ps.method != "auto" else (
-            "cg" if params.laplacian == "morris" else "bicgstab")
+            "cg" if params.laplacian == "morris" and ps.preconditioner != "ilu" else "bicgstab")
         self._ws = Workspace()          # pair arrays reused from step to step
         self._volume_pairs = None       # SameMemberPairs of the volume correction (eq 36)
         self.wall_clamp_events = 0     # particles moved back to the wall clearance
@@ -332,7 +332,7 @@ class FluidSolver:
                 workspace=self._ws, extras=True,
                 matrix_in_workspace=P.pressure_solver.preconditioner != "pyamg")
             floating, closed = floating_islands(indptr, indices, data, rows, n, ISLAND_SIZE,
-                                                stats=extras.stats)
+                                                stats=extras.stats, fine=extras.fine)
             if not floating.any():
                 break
             dirichlet |= floating

@@ -65,9 +65,9 @@ def _rhs(m, seed=3):
 
 
 PRECONDITIONERS = ("auto", "amg", "pyamg", "ilu", "jacobi", "none")
-#: CG only for the symmetric (Morris) matrix
+#: CG only for the symmetric (Morris) matrix, and not with ILU (not symmetric)
 COMBOS = ([(m, p, sym) for m in ("bicgstab", "gmres") for p in PRECONDITIONERS
-           for sym in (True, False)] + [("cg", p, True) for p in PRECONDITIONERS])
+           for sym in (True, False)] + [("cg", p, True) for p in PRECONDITIONERS if p != "ilu"])
 
 
 @pytest.mark.parametrize("method,preconditioner,symmetric", COMBOS)
@@ -82,6 +82,20 @@ def test_every_combination_reaches_the_tolerance(method, preconditioner, symmetr
     assert res <= 10 * tol and s.residual <= 10 * tol
     assert abs(res - s.residual) <= 1e-3 * tol + 1e-2 * res
     assert np.abs(s.p - exact).max() <= 1e4 * tol * np.abs(exact).max()
+    # no silent fallback: CG with ILU (auto below AUTO_AMG_SIZE, before) ran into the
+    # 2000-iteration cap and was rescued by GMRES; the slowest here (restarted GMRES without
+    # a multilevel preconditioner) needs about 400
+    assert s.iterations < 1000, s.iterations
+
+
+def test_cg_refuses_ilu_and_auto_gives_it_a_symmetric_preconditioner():
+    A = ppe_like(30)
+    assert A.shape[0] < AUTO_AMG_SIZE              # auto would pick ILU for BiCGSTAB
+    b = _rhs(A.shape[0])
+    with pytest.raises(ValueError, match="preconditioner: 'ilu' is not symmetric"):
+        _solve(A, b, method="cg", preconditioner="ilu")
+    s = _solve(A, b, method="cg", preconditioner="auto")
+    assert s.iterations < 20, s.iterations
 
 
 @pytest.mark.parametrize("method", ["cg", "bicgstab"])

@@ -87,6 +87,38 @@ def test_ppe_assembly_extras_equal_the_separate_passes():
         assert np.array_equal(got, want)
 
 
+def test_island_components_from_the_fine_level_first_equal_the_plain_search():
+    """floating_islands' two-pass component search (fine-level strong entries, then the strong
+    entries that cross its components) gives the partition and labels of the plain union-find,
+    with several components, isolated rows and components the fine level alone splits."""
+    from fluid_solver.ppe import (ISLAND_STRENGTH, _strong_components,
+                                  _strong_components_fine_first)
+    rng = np.random.default_rng(3)
+    n_real = 400
+    x = rng.random((n_real, 2)) * [2.0, 1.0]
+    x[:20] += [3.0, 0.0]                      # a separate blob: its own component
+    nl = build_neighbours(x, n_real, 0.11, lower=(0, 0), upper=(5, 1))
+    w = rng.random(nl.nnz) ** 4 + 1e-4
+    w[rng.random(nl.nnz) < 0.05] = 1e-9         # weak (not strong) couplings
+    rows = np.arange(n_real)
+    source = rng.standard_normal(n_real)
+    indptr, indices, data, b, extras = assemble_ppe(
+        nl.ptr, nl.idx, w, n_real, np.zeros(0, np.int64), np.zeros(0), rows, rows, source,
+        extras=True)
+    diag, _, strong = extras.stats
+    fptr, fidx, fdat, _ = extras.fine
+    want = _strong_components(indptr, indices, strong)
+    got = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, diag,
+                                        ISLAND_STRENGTH)
+    assert want[0] > 2
+    assert got[0] == want[0] and np.array_equal(got[1], want[1])
+    # the fine level alone splits components that A's strong entries join
+    nofine = np.zeros_like(fdat)
+    got = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, nofine, diag,
+                                        ISLAND_STRENGTH)
+    assert got[0] == want[0] and np.array_equal(got[1], want[1])
+
+
 # ----------------------------------------------------------------------------- walls
 def test_box_corner_images_and_maps():
     """A particle near a 2D corner gets both single images and the double (corner) image."""
@@ -128,6 +160,9 @@ def test_polygon_walls_reproduce_the_box_tank():
     (dict(rho0=0.0), "fluid.rho0"),
     (dict(nu=-1e-6), "fluid.nu"),
     (dict(pressure_solver=PressureSolverParams(tolerance=2.0)), "fluid.pressure_solver.tolerance"),
+    (dict(laplacian="morris", pressure_solver=PressureSolverParams(method="cg",
+                                                                   preconditioner="ilu")),
+     "fluid.pressure_solver.preconditioner"),
 ])
 def test_bad_input_is_rejected_with_the_key_path(change, key):
     with pytest.raises(ValueError, match="^" + re.escape(key)):
