@@ -10,7 +10,8 @@ One ``advance()`` (METHOD.md sections 1 and 3; with solid particles it is PMS st
  4. PPE (eq 4) for all particles (solids as fluid, PMS step 3), p = 0 on the free surface;
     negative pressures are clipped to 0 (fluid.clip_negative_pressure, with a free surface)
  5. corrector v^{n+1} = v* - dt <grad p> / rho (eq 3) and x^{n+1} = x^n + dt v^{n+1}, fluid only;
-    the fluid force on solid particles (eq 30) is stored
+    the fluid force on solid particles (eq 30) is stored, and handed on at once
+    (``advance(on_solid_forces=...)``) so that a coupled run can publish it before step 6 below
  6. OPS shifting from the configuration of this step, with field correction (v, p); splash
     particles (lambda_min < SPLASH_EIGENVALUE) are not shifted, and particles at or next to the
     free surface get no velocity correction
@@ -275,8 +276,14 @@ class FluidSolver:
         return mirrored_rows(v, ghosts.src, ghosts.vmap, a, viscous and ghosts.no_slip)
 
     # ------------------------------------------------------------------ the step
-    def advance(self) -> FluidStepReport:
-        """One projection step (eqs 2-4) + shifting; PMS steps 1-4 when there are solids."""
+    def advance(self, on_solid_forces=None) -> FluidStepReport:
+        """One projection step (eqs 2-4) + shifting; PMS steps 1-4 when there are solids.
+
+        ``on_solid_forces(t_end)``, if given, is called as soon as the fluid force on the solid
+        particles of this step (eq 30) is known, before the shifting and the checks, with the
+        time this step ends at: a coupled run publishes the loads (PMS step 5) from there, so
+        that the structure's step 6 overlaps the rest of the fluid step.  Nothing after it
+        changes the forces or the solid positions."""
         P = self.params
         dim, nf, n = self.dimension, self.n_fluid, len(self.x)
         rho0 = P.rho0
@@ -363,6 +370,10 @@ class FluidSolver:
         gp = gradient(nl, gw, vol_all, L, p_all)
         rho = rho0
         self._solid_force = self.mass[nf:, None] * (visc[nf:] - gp[nf:] / rho)
+        if on_solid_forces is not None:
+            self._check_finite("fluid force on the solid particles (eq 30)", self._solid_force,
+                               offset=nf)
+            on_solid_forces(self.time + dt)
         v_new = v_star
         v_new[:nf] -= dt * gp[:nf] / rho
         x_new = self.x.copy()
@@ -450,14 +461,16 @@ class FluidSolver:
         return adaptive_dt(h=self.h, nu=P.nu, gravity=self.gravity, vmax=vmax, cfl=P.cfl,
                            dt_max=self.dt_max)
 
-    def _check_finite(self, what, *arrays):
+    def _check_finite(self, what, *arrays, offset=0):
+        """Raise FluidBlowUp naming the first row (of all particles: ``offset`` is the row of
+        ``arrays[...][0]``) with a non-finite entry."""
         if all(np.isfinite(a).all() for a in arrays):     # whole arrays first: the per-row
             return                                          # reduction below costs 5x more
         bad = np.zeros(len(arrays[0]), dtype=bool)
         for a in arrays:
             bad |= ~np.all(np.isfinite(a), axis=1)
         if bad.any():
-            i = int(np.flatnonzero(bad)[0])
+            i = int(np.flatnonzero(bad)[0]) + offset
             raise FluidBlowUp(f"step {self.step_index}: particle {i}: non-finite {what} "
                               f"(x={self.x[i].tolist()}, v={self.v[i].tolist()})")
 

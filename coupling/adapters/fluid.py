@@ -4,7 +4,8 @@ Phases of a coupled scene (coupling/coordinator.py):
 
 ``fluid_1_5``        PMS steps 1-4 (``FluidSolver.advance``) and step 5: forces on the solid
                      particles (eq 30) lumped to element nodal forces and torques (eqs 31-34),
-                     published to the structure
+                     published to the structure from inside the step, before the fluid's
+                     shifting and checks (they change neither the forces nor the solids)
 ``fluid_apply_1_5``  first apply the structure's motion of the previous step (below), then
                      as ``fluid_1_5``
 ``fluid_apply``      apply the structure's motion of this step: move the solid particles
@@ -83,8 +84,7 @@ class FluidAdapter:
             elif self.applied != step - 1:
                 raise RuntimeError(f"phase fluid_1_5 of step {step}: the structure's motion of "
                                    f"step {step - 1} has not been applied (coordinator order)")
-            self._advance(t, timing, out)
-            self._publish_loads(step, t, timing, out)
+            self._advance(t, timing, out, publish_step=step)
             self.advanced = step
         elif name == "fluid_apply" and self.coupled:
             if self.advanced != step:
@@ -98,18 +98,37 @@ class FluidAdapter:
         out["timing"] = dict(timing)
         return out
 
-    def _advance(self, t, timing, out):
-        """PMS steps 1-4 up to time t (adaptive dt sub-steps)."""
+    def _advance(self, t, timing, out, publish_step=None):
+        """PMS steps 1-4 up to time t (adaptive dt sub-steps); with ``publish_step``, also PMS
+        step 5: the loads of the last sub-step are published from inside it, as soon as its
+        solid forces are known (``FluidSolver.advance(on_solid_forces=...)``), so the
+        structure's step 6 and the two messages overlap the fluid's shifting and checks."""
         sol = self.solver
+        report = {}
+        spent = [0.0]     # seconds inside the publish hook (not fluid_step)
+
+        def loads_ready(t_end):
+            if t_end >= t - 1e-9 * self.scene.dt:     # the sub-step that ends this step
+                c = time.perf_counter()
+                report.update(self._publish_loads(publish_step, t, timing))
+                spent[0] += time.perf_counter() - c
+
+        hook = loads_ready if publish_step is not None else None
+        rep = None
         c0 = time.perf_counter()
         while sol.time < t - 1e-9 * self.scene.dt:
-            rep = sol.advance()
-        timing["fluid_step"] += time.perf_counter() - c0
-        out["report"] = {"ppe_iterations": int(rep.ppe_iterations),
-                         "ppe_residual": float(rep.ppe_residual), "n_surface": int(rep.n_surface)}
+            rep = sol.advance(on_solid_forces=hook)
+        timing["fluid_step"] += time.perf_counter() - c0 - spent[0]
+        if publish_step is not None and not report:   # no sub-step was needed to reach t
+            report.update(self._publish_loads(publish_step, t, timing))
+        if rep is not None:
+            report.update(ppe_iterations=int(rep.ppe_iterations),
+                          ppe_residual=float(rep.ppe_residual), n_surface=int(rep.n_surface))
+        out["report"] = report
 
-    def _publish_loads(self, step, t, timing, out):
-        """PMS step 5: eq 30 forces -> element nodal loads (eqs 31-34) -> the structure."""
+    def _publish_loads(self, step, t, timing):
+        """PMS step 5: eq 30 forces -> element nodal loads (eqs 31-34) -> the structure;
+        returns the force-balance report."""
         sol = self.solver
         c0 = time.perf_counter()
         f = sol.solid_particle_forces()
@@ -126,8 +145,8 @@ class FluidAdapter:
         timing["fluid_step"] += c1 - c0
         timing["mapping"] += c2 - c1
         timing["exchange"] += time.perf_counter() - c2
-        out["report"].update({"force_sum": total.tolist(), "nodal_force_sum": sent.tolist(),
-                              "max_relative_force_mismatch": self.force_mismatch})
+        return {"force_sum": total.tolist(), "nodal_force_sum": sent.tolist(),
+                "max_relative_force_mismatch": self.force_mismatch}
 
     def _apply(self, step, timing):
         """The structure's motion of ``step``: move the solid particles (eq 28), correct

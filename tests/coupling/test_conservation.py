@@ -95,3 +95,23 @@ def test_nodal_loads_sum_to_particle_forces(submerged):
                                 model.elements, 2)
     nodal = assemble_nodal_loads(loads, model.elements, model.n_nodes)
     assert np.allclose(nodal[:, :2].sum(axis=0), f.sum(axis=0), rtol=1e-12, atol=1e-9)
+
+
+def test_solid_forces_handed_on_before_the_step_ends(submerged):
+    """The coupled fluid publishes the loads from inside ``advance`` (before the shifting and
+    the checks, so that the structure's step overlaps them): the forces it is handed must be
+    those the finished step reports, once per step, at the step's end time, and the solid
+    particles must not move after it."""
+    _, _, _, fs = submerged
+    seen = []
+
+    def hook(t_end):
+        seen.append((t_end, fs.solid_particle_forces(), fs.solid_positions()))
+
+    for _ in range(3):
+        fs.advance(on_solid_forces=hook)
+        t_end, f, xs = seen[-1]
+        assert t_end == fs.time
+        np.testing.assert_array_equal(f, fs.solid_particle_forces())
+        np.testing.assert_array_equal(xs, fs.solid_positions())
+    assert len(seen) == 3
