@@ -192,9 +192,11 @@ class Coordinator:
     def run_step(self, step):
         """One step of the phase plan.
 
-        Coupled scenes overlap the *requests*, never the work: the structure's request of
-        step n goes out with the fluid's, and the fluid's request of step n+1 as soon as the
-        fluid has answered step n.  Each phase then starts by waiting for its partner's data
+        Coupled scenes overlap the *requests*: the structure's request of step n goes out
+        with the fluid's, and the fluid's request of step n+1 as soon as the fluid has
+        answered step n.  (The work overlaps only where the data allow: the fluid publishes
+        the loads before its shifting and checks, which the structure's step 6 then
+        overlaps.)  Each phase then starts by waiting for its partner's data
         of the step it needs (loads of step n: PMS step 5 -> 6; motion of step n: step 6 ->
         the fluid's apply), which the messages' step numbers make exact.  So the six-step order
         is kept while the critical path per step carries two data messages and no control
