@@ -210,6 +210,7 @@ class FluidSolver:
         self._ppe_method = ps.method if ps.method != "auto" else (
             "cg" if params.laplacian == "morris" and ps.preconditioner != "ilu" else "bicgstab")
         self._ws = Workspace()          # pair arrays reused from step to step
+        self._p_prev, self._dt_prev = None, dt   # the pressure of the step before (warm_start)
         self._volume_pairs = None       # SameMemberPairs of the volume correction (eq 36)
         self.wall_clamp_events = 0     # particles moved back to the wall clearance
         self.walls = WallSet(params=params, dimension=dim, radius=self.radius,
@@ -350,7 +351,8 @@ class FluidSolver:
         tm["assembly"] = t3 - t2
         ps = P.pressure_solver
         try:
-            sol = solve_ppe(indptr, indices, data, b, self.p[rows], method=self._ppe_method,
+            sol = solve_ppe(indptr, indices, data, b, self._initial_pressure(rows, dt),
+                            method=self._ppe_method,
                             preconditioner=ps.preconditioner, tolerance=ps.tolerance,
                             max_iterations=ps.max_iterations, lagged=self._precond,
                             rows=self.ids[rows], n_particles=n, sorted_indices=True,
@@ -407,6 +409,7 @@ class FluidSolver:
         self.safety_net_events += crossed
         self.wall_clamp_events += clamped
         self._check_blow_up(x_new, v_new, p_new, dt)
+        self._p_prev, self._dt_prev = self.p, dt
         self.x, self.v, self.p = x_new, v_new, p_new
         self.rho = rho0 * nd / self.n_ref
         self.time += dt
@@ -429,9 +432,18 @@ class FluidSolver:
         perm = np.concatenate([order, np.arange(nf, len(self.x))])
         for name in ("x", "v", "p", "vol", "mass", "rho", "kind", "ids"):
             setattr(self, name, getattr(self, name)[perm])
+        if self._p_prev is not None:
+            self._p_prev = self._p_prev[perm]
         new_row = np.empty_like(perm)
         new_row[perm] = np.arange(len(perm))
         return dataclasses.replace(ghosts, src=new_row[ghosts.src])
+
+    def _initial_pressure(self, rows, dt):
+        """Initial guess of the PPE solve (fluid.pressure_solver.warm_start)."""
+        p = self.p[rows]
+        if self.params.pressure_solver.warm_start == "extrapolated" and self._p_prev is not None:
+            p += (dt / self._dt_prev) * (p - self._p_prev[rows])
+        return p
 
     def _laplacian(self, nl, gw, vol, L, near):
         """Laplacian pair weights of the chosen model.

@@ -68,3 +68,33 @@ def test_stale_hierarchy_is_rebuilt():
     assert np.linalg.norm(b - A1 @ s1.p) / np.linalg.norm(b) <= 1e-7
     solve(A1, b, lag, rows, N)
     assert lag.builds == 2
+
+
+def test_extrapolated_warm_start_follows_the_particles_and_agrees_within_the_tolerance():
+    """fluid.pressure_solver.warm_start = 'extrapolated': the pressure of the step before is
+    kept per particle through the cell reordering (checked by particle id), and the run gives
+    the pressures of the default warm start within the solver tolerance."""
+    from fluid_solver.params import BlockParams, FluidParams, PressureSolverParams, TankParams
+    from fluid_solver.solver import FluidSolver
+
+    def run(warm_start, steps=12, record=None):
+        p = FluidParams(dx=0.004, tank=TankParams(lower=(0.0, 0.0), upper=(0.4, 0.2)),
+                        blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.1, 0.12)),),
+                        pressure_solver=PressureSolverParams(warm_start=warm_start))
+        s = FluidSolver(params=p, dimension=2, gravity=(0.0, -9.81), dt=5e-4)
+        for _ in range(steps):
+            before = dict(zip(s.ids.tolist(), s.p.tolist()))
+            s.advance()
+            if record is not None and s._p_prev is not None:
+                got = dict(zip(s.ids.tolist(), s._p_prev.tolist()))
+                assert got == before     # the step-n pressure, particle by particle
+        return s
+
+    a = run("previous")
+    b = run("extrapolated", record=True)
+    assert b._dt_prev == b.dt
+    ia, ib = np.argsort(a.ids), np.argsort(b.ids)
+    scale = np.abs(a.p).max()
+    assert scale > 500.0                               # a 0.12 m column: ~1.2 kPa at the floor
+    assert np.abs(a.p[ia] - b.p[ib]).max() < 1e-4 * scale
+    assert np.abs(a.x[ia] - b.x[ib]).max() < 1e-8
