@@ -115,3 +115,52 @@ def test_solid_forces_handed_on_before_the_step_ends(submerged):
         np.testing.assert_array_equal(f, fs.solid_particle_forces())
         np.testing.assert_array_equal(xs, fs.solid_positions())
     assert len(seen) == 3
+
+
+class _StubTransport:
+    """The transport calls the adapters make, recorded (no zenoh)."""
+
+    class keys:
+        loads, motion = "loads", "motion"
+
+    def __init__(self):
+        self.sent = []
+        self.solver = None
+
+    def publisher(self, key):
+        return key
+
+    def subscriber(self, key):
+        return key
+
+    def wait_matching(self, pub, timeout):
+        pass
+
+    def publish(self, pub, msg):
+        index = self.solver.step_index if self.solver is not None else None
+        self.sent.append((pub, msg, index))
+
+
+def test_fluid_adapter_publishes_the_loads_from_inside_the_step():
+    """PMS step 5 leaves before the fluid step ends (the structure's step 6 overlaps the
+    shifting and checks), once, with the loads of the finished step's forces."""
+    from coupling.adapters.fluid import FluidAdapter
+    from coupling.adapters.structure import StructureAdapter
+    scene = parse_scene(tomllib.loads(SCENE))
+    tr = _StubTransport()
+    static = StructureAdapter(scene, tr).meta()["static"]
+    fa = FluidAdapter(scene, tr)
+    fa.setup(static)
+    tr.solver = fa.solver
+    out = fa.phase("fluid_1_5", 1, scene.dt, [])
+    assert len(tr.sent) == 1
+    key, msg, index = tr.sent[0]
+    assert key == "loads" and msg.type == "loads" and msg.step == 1
+    assert index == 0 and fa.solver.step_index == 1    # sent while step 1 was running
+    f = fa.solver.solid_particle_forces()
+    want = element_nodal_loads(f, fa.solver.solid_positions(), fa.element, fa.xi, fa.nodes,
+                               fa.elements, 2)
+    np.testing.assert_array_equal(msg.body["element_loads"], want)
+    assert out["report"]["force_sum"] == f.sum(axis=0).tolist()
+    assert out["report"]["ppe_iterations"] >= 1
+    assert out["timing"]["exchange"] >= 0.0 and out["timing"]["fluid_step"] > 0.0
