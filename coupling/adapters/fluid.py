@@ -5,7 +5,8 @@ Phases of a coupled scene (coupling/coordinator.py):
 ``fluid_1_5``        PMS steps 1-4 (``FluidSolver.advance``) and step 5: forces on the solid
                      particles (eq 30) lumped to element nodal forces and torques (eqs 31-34),
                      published to the structure from inside the step, before the fluid's
-                     shifting and checks (they change neither the forces nor the solids)
+                     shifting and checks (they change neither the forces nor the solids),
+                     when the fluid's threads leave the structure a core; else at its end
 ``fluid_apply_1_5``  first apply the structure's motion of the previous step (below), then
                      as ``fluid_1_5``
 ``fluid_apply``      apply the structure's motion of this step: move the solid particles
@@ -17,9 +18,11 @@ reply carries ``timing``: seconds in fluid_step, mapping, exchange, volume_corre
 """
 from __future__ import annotations
 
+import os
 import time
 from collections import defaultdict
 
+import numba
 import numpy as np
 
 from fluid_solver.solids import SolidParticles
@@ -102,7 +105,8 @@ class FluidAdapter:
         """PMS steps 1-4 up to time t (adaptive dt sub-steps); with ``publish_step``, also PMS
         step 5: the loads of the last sub-step are published from inside it, as soon as its
         solid forces are known (``FluidSolver.advance(on_solid_forces=...)``), so the
-        structure's step 6 and the two messages overlap the fluid's shifting and checks."""
+        structure's step 6 and the two messages overlap the fluid's shifting and checks, if
+        a core is left for them (``_core_left``); else after the step."""
         sol = self.solver
         report = {}
         spent = [0.0]     # seconds inside the publish hook (not fluid_step)
@@ -113,7 +117,7 @@ class FluidAdapter:
                 report.update(self._publish_loads(publish_step, t, timing))
                 spent[0] += time.perf_counter() - c
 
-        hook = loads_ready if publish_step is not None else None
+        hook = loads_ready if publish_step is not None and self._core_left() else None
         rep = None
         c0 = time.perf_counter()
         while sol.time < t - 1e-9 * self.scene.dt:
@@ -125,6 +129,18 @@ class FluidAdapter:
             report.update(ppe_iterations=int(rep.ppe_iterations),
                           ppe_residual=float(rep.ppe_residual), n_surface=int(rep.n_surface))
         out["report"] = report
+
+    @staticmethod
+    def _core_left():
+        """Publish the loads early only when the fluid's threads leave the structure a core.
+        Measured on 2 cores, 2D paper scene (2400 particles, ms per step, 3 runs each): loads
+        after the step, 2 fluid threads 21.5; early, 2 threads 23.3 (the structure and zenoh
+        threads preempt a fluid thread inside its parallel regions); early, 1 thread 18.7."""
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:            # not on Linux
+            cores = os.cpu_count() or 1
+        return numba.get_num_threads() < cores
 
     def _publish_loads(self, step, t, timing):
         """PMS step 5: eq 30 forces -> element nodal loads (eqs 31-34) -> the structure;

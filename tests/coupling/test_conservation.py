@@ -141,11 +141,14 @@ class _StubTransport:
         self.sent.append((pub, msg, index))
 
 
-def test_fluid_adapter_publishes_the_loads_from_inside_the_step():
+@pytest.mark.parametrize("core_left", [True, False])
+def test_fluid_adapter_publishes_the_loads_from_inside_the_step(core_left, monkeypatch):
     """PMS step 5 leaves before the fluid step ends (the structure's step 6 overlaps the
-    shifting and checks), once, with the loads of the finished step's forces."""
+    shifting and checks) when the fluid leaves the structure a core, else after it; once,
+    with the loads of the finished step's forces either way."""
     from coupling.adapters.fluid import FluidAdapter
     from coupling.adapters.structure import StructureAdapter
+    monkeypatch.setattr(FluidAdapter, "_core_left", staticmethod(lambda: core_left))
     scene = parse_scene(tomllib.loads(SCENE))
     tr = _StubTransport()
     static = StructureAdapter(scene, tr).meta()["static"]
@@ -156,7 +159,8 @@ def test_fluid_adapter_publishes_the_loads_from_inside_the_step():
     assert len(tr.sent) == 1
     key, msg, index = tr.sent[0]
     assert key == "loads" and msg.type == "loads" and msg.step == 1
-    assert index == 0 and fa.solver.step_index == 1    # sent while step 1 was running
+    assert index == (0 if core_left else 1)    # 0: sent while step 1 was running
+    assert fa.solver.step_index == 1
     f = fa.solver.solid_particle_forces()
     want = element_nodal_loads(f, fa.solver.solid_positions(), fa.element, fa.xi, fa.nodes,
                                fa.elements, 2)
