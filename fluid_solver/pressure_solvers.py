@@ -741,9 +741,11 @@ class LaggedPreconditioner:
         self.reused = False
         if kind not in ("amg", "pyamg"):
             return make_preconditioner(A, kind)
-        if (self._H is not None and self._age < self.max_age and len(self._pos) == n_particles
-                and getattr(self._H, "P0", True) is not None):   # a one-level hierarchy (a
-            # direct solve of a tiny system) has no transfer to map: it is rebuilt every step
+        one_level = isinstance(self._H, AMGHierarchy) and self._H.P0 is None
+        # a one-level hierarchy (a direct solve of a tiny system) has no transfer to map: it is
+        # rebuilt every step
+        if (self._H is not None and not one_level and self._age < self.max_age
+                and len(self._pos) == n_particles):
             pos = self._pos[rows]
             shared = pos >= 0
             if shared.mean() >= self.min_overlap:

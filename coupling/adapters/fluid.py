@@ -40,6 +40,7 @@ class FluidAdapter:
         self.dim = scene.dimension
         self.coupled = scene.participants == ("fluid", "structure")
         self.solver = None
+        self.early_loads = False     # set in setup (FluidAdapter._core_left)
         self.force_mismatch = 0.0
         self.applied = 0    # last step whose structure motion moved the solid particles
         self.advanced = 0   # last step whose fluid steps 1-5 ran
@@ -67,6 +68,7 @@ class FluidAdapter:
         if self.solver.removed_overlapping:
             print(f"removed {self.solver.removed_overlapping} fluid particles where the members "
                   f"stand", flush=True)
+        self.early_loads = self._core_left()   # the fluid's threads are set by now
         if self.coupled:
             self.tr.wait_matching(self.pub, s.transport.handshake_timeout)
         return {"n_fluid": int(self.solver.n_fluid), "n_solid": int(self.solver.n_solid),
@@ -106,7 +108,8 @@ class FluidAdapter:
         step 5: the loads of the last sub-step are published from inside it, as soon as its
         solid forces are known (``FluidSolver.advance(on_solid_forces=...)``), so the
         structure's step 6 and the two messages overlap the fluid's shifting and checks, if
-        a core is left for them (``_core_left``); else after the step."""
+        a core is left for them (``early_loads``, from ``_core_left`` at setup); else after
+        the step."""
         sol = self.solver
         report = {}
         spent = [0.0]     # seconds inside the publish hook (not fluid_step)
@@ -117,7 +120,7 @@ class FluidAdapter:
                 report.update(self._publish_loads(publish_step, t, timing))
                 spent[0] += time.perf_counter() - c
 
-        hook = loads_ready if publish_step is not None and self._core_left() else None
+        hook = loads_ready if publish_step is not None and self.early_loads else None
         rep = None
         c0 = time.perf_counter()
         while sol.time < t - 1e-9 * self.scene.dt:
