@@ -54,10 +54,13 @@ class AssemblyExtras:
 
     * ``fine``: (ptr, idx, data, 1/diagonal) of the matrix with its weak off-diagonals lumped
       onto the diagonal, the AMG fine level (``pressure_solvers.filtered(A)``, same values);
-    * ``stats``: (|diagonal|, row sum, strong-entry mask) of ``floating_islands``.
+    * ``stats``: (|diagonal|, row sum, strong-entry mask) of ``floating_islands``;
+    * ``degenerate``: the mask of the unknowns whose row was degenerate and became p_u = 0
+      (``assemble_ppe``).
     ``stats`` lives in the workspace (valid until the next assembly)."""
     fine: tuple
     stats: tuple
+    degenerate: np.ndarray
 
 
 def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source, *,
@@ -65,7 +68,12 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     """CSR of the PPE (eq 4) over the unknowns ``rows`` (real particle of each unknown).
 
     ``unknown[i]`` is the unknown index of real particle i, or -1 for a Dirichlet (p = 0)
-    particle; ``source`` is b_i before the ghost constants.  Returns indptr, indices, data, b,
+    particle.  A degenerate row -- a particle whose Laplacian row has (almost) no weight left
+    outside its own mirror images (a lone particle in a corner sees only itself): its diagonal
+    -sum_{j not own image} w_ij is at least -DEGENERATE_FRACTION x the median row's -- becomes
+    p_u = 0, the surface condition (read off the merged diagonal, where the own images fold:
+    a pass of its own over the pairs cost 16 ms per 3D 100k step); ``extras.degenerate`` marks
+    them.  ``source`` is b_i before the ghost constants.  Returns indptr, indices, data, b,
     and with ``extras`` also an ``AssemblyExtras``.  The per-row scratch comes from
     ``workspace`` when given.  The matrix arrays are fresh (a preconditioner reused over steps
     may keep them, as pyamg's own hierarchy does), unless ``matrix_in_workspace``: then they
@@ -88,8 +96,8 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     out = _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
                         cols, vals, bool(extras), AMG_FILTER, AMG_FILTER_3D,
                         AMG_FILTER_DENSE, ISLAND_STRENGTH, fcols, fvals, strong, indices, data,
-                        fidx, fdat)
-    indptr, b, fptr, dinv, diag, rowsum = out
+                        fidx, fdat, DEGENERATE_FRACTION)
+    indptr, b, fptr, dinv, diag, rowsum, deg = out
     indices = indices[:indptr[-1]]
     data = data[:indptr[-1]]
     fidx = fidx[:fptr[-1]]
@@ -97,17 +105,20 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     if not extras:
         return indptr, indices, data, b
     return indptr, indices, data, b, AssemblyExtras(
-        fine=(fptr, fidx, fdat, dinv), stats=(diag, rowsum, strong[:indptr[-1]]))
+        fine=(fptr, fidx, fdat, dinv), stats=(diag, rowsum, strong[:indptr[-1]]), degenerate=deg)
 
 
 #: floating_islands takes components over the couplings above this fraction of the diagonal
 ISLAND_STRENGTH = 1e-3
+#: a PPE row whose weights outside its own mirror images sum to at most this fraction of the
+#: median row's is degenerate (``assemble_ppe``)
+DEGENERATE_FRACTION = 1e-3
 
 
 @njit(cache=True, parallel=True)
 def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source, cols, vals,
                   extras, theta_sparse, theta_dense, dense_limit, island_rel, fcols, fvals,
-                  strong, indices, data, fidx, fdat):
+                  strong, indices, data, fidx, fdat, degenerate_fraction):
     """The assembly kernel; writes the matrix into indices / data and the fine level into
     fidx / fdat (buffers of at least the raw entry count), returns the row pointers."""
     nu = rows.shape[0]
@@ -145,6 +156,20 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
             if cols[a] == u:
                 dval[u] = vals[a]
         b[u] = source[i] - const
+    # degenerate rows (see assemble_ppe): the row p_u = 0 (a diagonal entry of the median
+    # size, b = 0), which is the Dirichlet condition without a second assembly; the other rows
+    # keep their column u, multiplied by p_u = 0
+    deg = np.zeros(nu, dtype=np.bool_)
+    if nu > 0:
+        scale = np.median(np.abs(dval))
+        for u in prange(nu):
+            if -dval[u] <= degenerate_fraction * scale:
+                deg[u] = True
+                count[u + 1] = 1
+                cols[raw_ptr[u]] = u
+                vals[raw_ptr[u]] = -scale if scale > 0.0 else -1.0
+                dval[u] = vals[raw_ptr[u]]
+                b[u] = 0.0
     indptr = np.cumsum(count)
     nnz = indptr[nu]
     # AMG fine level (pressure_solvers._filter_lumped): off-diagonals with
@@ -197,7 +222,7 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
         for a in range(fcount[u + 1]):
             fidx[fptr[u] + a] = fcols[s + a]
             fdat[fptr[u] + a] = fvals[s + a]
-    return indptr, b, fptr, dinv, adiag, rowsum
+    return indptr, b, fptr, dinv, adiag, rowsum, deg
 
 
 @njit(cache=True, parallel=True)
@@ -356,19 +381,3 @@ def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=
             closed.append(members)
     return out, closed
 
-
-@njit(cache=True, parallel=True)
-def degenerate_rows(ptr, idx, w, ghost_src, n):
-    """Particles whose Laplacian row has no weight left outside their own mirror images
-    (a lone particle in a corner sees only itself): they get p = 0 like surface particles."""
-    wsum = np.zeros(n)
-    for i in prange(n):
-        s = 0.0
-        for p in range(ptr[i], ptr[i + 1]):
-            j = idx[p]
-            if j >= n and ghost_src[j - n] == i:
-                continue
-            s += w[p]
-        wsum[i] = s
-    scale = np.median(np.abs(wsum)) if n > 0 else 0.0
-    return wsum <= 1e-3 * scale

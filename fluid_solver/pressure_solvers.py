@@ -25,6 +25,7 @@ unknowns), ``jacobi`` and ``none`` (numba loops).  ``gmres`` always runs through
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numba
@@ -562,6 +563,7 @@ class AMGHierarchy:
             self._lu = spla.splu(sp.csc_matrix(A))
             return
         self.P0 = sp.csr_matrix(levels[0].P)
+        self._P0_parts = _csr_parts(self.P0)
         coarse_A = [sp.csr_matrix(levels[k].A) for k in range(1, len(levels))]
         Ps = [sp.csr_matrix(levels[k].P) for k in range(1, len(levels) - 1)]
         Rs = [sp.csr_matrix(levels[k].R) for k in range(1, len(levels) - 1)]
@@ -585,24 +587,64 @@ class AMGHierarchy:
                         np.zeros(int(sizes.max())), 0 if smoother == "gs" else 1)
 
     def operator(self, A, P0=None):
-        """Preconditioner closure data for the current matrix ``A`` (same size as P0's rows)."""
-        P0 = self.P0 if P0 is None else P0
-        if P0 is None:
+        """Preconditioner closure data for the current matrix ``A`` (same size as P0's rows);
+        ``P0``: the CSR parts (ptr, idx, data) of a mapped transfer (``mapped_P0``)."""
+        if self.P0 is None:
             return None
-        pp, pi, pd = _csr_parts(P0)
-        Pc = sp.csc_matrix(P0)                  # CSC of P = CSR of R = P^T
-        rp, ri, rd = (np.ascontiguousarray(Pc.indptr, dtype=np.int64),
-                      np.ascontiguousarray(Pc.indices, dtype=np.int32), Pc.data)
+        pp, pi, pd = self._P0_parts if P0 is None else P0
+        rp, ri, rd = _csr_transpose(pp, pi, pd, self.P0.shape[1])   # R = P^T
         return (pp, pi, pd, rp, ri, rd), self._coarse
 
     def mapped_P0(self, old_of_new):
-        """P0 with its rows re-indexed to a new set of unknowns: row u of the result is row
-        ``old_of_new[u]`` of P0, or empty where ``old_of_new[u] < 0`` (unknowns new since the
-        build are left to the smoother)."""
-        P = self.P0
-        sel = np.where(old_of_new >= 0, old_of_new, P.shape[0])
-        ext = sp.vstack([P, sp.csr_matrix((1, P.shape[1]))], format="csr")
-        return ext[sel]
+        """CSR parts of P0 with its rows re-indexed to a new set of unknowns: row u of the
+        result is row ``old_of_new[u]`` of P0, or empty where ``old_of_new[u] < 0`` (unknowns
+        new since the build are left to the smoother)."""
+        return _csr_gather_rows(*self._P0_parts, np.ascontiguousarray(old_of_new, np.int64))
+
+
+@njit(cache=True, parallel=True)
+def _csr_gather_rows(ptr, idx, dat, sel):
+    """CSR parts of the rows ``sel`` of a CSR matrix (an empty row where sel < 0).  In numba,
+    as is _csr_transpose: scipy's vstack + fancy row indexing + tocsc took 2.3 ms per 2D 25k
+    step and 9 ms per 3D 100k step, mostly in checks and temporaries."""
+    m = sel.shape[0]
+    optr = np.zeros(m + 1, dtype=np.int64)
+    for u in range(m):
+        s = sel[u]
+        optr[u + 1] = optr[u] + (ptr[s + 1] - ptr[s] if s >= 0 else 0)
+    oidx = np.empty(optr[m], dtype=idx.dtype)
+    odat = np.empty(optr[m])
+    for u in prange(m):
+        s = sel[u]
+        if s >= 0:
+            o = optr[u]
+            for k in range(ptr[s], ptr[s + 1]):
+                oidx[o] = idx[k]
+                odat[o] = dat[k]
+                o += 1
+    return optr, oidx, odat
+
+
+@njit(cache=True)
+def _csr_transpose(ptr, idx, dat, ncol):
+    """CSR parts of the transpose (columns sorted within each row: a counting sort)."""
+    n = ptr.shape[0] - 1
+    tptr = np.zeros(ncol + 1, dtype=np.int64)
+    for k in range(ptr[n]):
+        tptr[idx[k] + 1] += 1
+    for c in range(ncol):
+        tptr[c + 1] += tptr[c]
+    fill = tptr[:-1].copy()
+    tidx = np.empty(ptr[n], dtype=np.int32)
+    tdat = np.empty(ptr[n])
+    for i in range(n):
+        for k in range(ptr[i], ptr[i + 1]):
+            c = idx[k]
+            q = fill[c]
+            tidx[q] = i
+            tdat[q] = dat[k]
+            fill[c] = q + 1
+    return tptr, tidx, tdat
 
 
 class _Operator:
@@ -719,16 +761,23 @@ class LaggedPreconditioner:
     only the interpolation P0 and the coarse operators are lagged.  Unknowns are matched through
     their particle ids: row u of P0 becomes the row of the unknown that carried the same particle
     at the build, and unknowns new since then get an empty row (the smoother alone treats them).
-    Rebuilt when the iteration count grows past ``growth`` times that of the first solve after the
-    build (+2), when fewer than ``min_overlap`` of the unknowns are shared, after ``max_age``
-    steps, or when a solve fails.  Non-AMG preconditioners (ILU below ``AUTO_AMG_SIZE`` unknowns,
-    Jacobi, none) are rebuilt each step; ``pyamg`` keeps the former mapped reuse of pyamg's own
-    V-cycle.
+    Rebuilt when the solve time lost to its staleness pays for a new build: the iterations above
+    the fewest of any solve since the build, times the time per iteration, summed over the
+    solves since, exceed the build's own time (``amortise``).  A build costs about 26
+    iterations, in 2D (25k dam break: 86 ms) as in 3D (100k: 1.7 s).  Against the former fixed
+    rebuild every 25 steps: 2D, 200 steps, morris 2 builds instead of 8 (10 % more
+    iterations), full_inverse 6 instead of 8; 3D, 58 steps, one build and 155 iterations
+    instead of 3 builds and 190.  Also rebuilt when the iteration count grows past ``growth``
+    times that of the first solve (+2), when fewer than ``min_overlap`` of the unknowns are
+    shared, after ``max_age`` steps, or when a solve fails.  Non-AMG preconditioners (ILU below
+    ``AUTO_AMG_SIZE`` unknowns, Jacobi, none) are rebuilt each step; ``pyamg`` keeps the former
+    mapped reuse of pyamg's own V-cycle.
     """
 
-    def __init__(self, kind: str, *, max_age: int = 25, growth: float = 2.0,
-                 min_overlap: float = 0.95):
+    def __init__(self, kind: str, *, max_age: int = 200, growth: float = 2.0,
+                 min_overlap: float = 0.95, amortise: bool = True):
         self.kind, self.max_age, self.growth, self.min_overlap = kind, max_age, growth, min_overlap
+        self.amortise = amortise
         self._H = None
         self.builds = 0
         self.reused = False
@@ -755,6 +804,7 @@ class LaggedPreconditioner:
                     return _Operator(A, "amg", self._H, self._H.mapped_P0(pos),
                                      fine=filtered(A) if fine is None else fine)
                 return self._mapped_pyamg(A, pos, shared)
+        t0 = time.perf_counter()
         if kind == "amg":
             fine = filtered(A) if fine is None else fine
             self._H = AMGHierarchy(_parts_matrix(fine, n))
@@ -762,6 +812,8 @@ class LaggedPreconditioner:
         else:
             self._H = make_preconditioner(A, "pyamg")
             M = self._H
+        self._build_time = time.perf_counter() - t0
+        self._lost = 0.0
         self._pos = np.full(n_particles, -1, dtype=np.int64)
         self._pos[rows] = np.arange(n)
         self._n0 = n
@@ -787,16 +839,23 @@ class LaggedPreconditioner:
             return z
         return spla.LinearOperator((n, n), matvec=apply, dtype=float)
 
-    def report(self, iterations: int, ok: bool = True):
-        """Feed back the iteration count of the solve just done."""
+    def report(self, iterations: int, ok: bool = True, seconds: float | None = None):
+        """Feed back the iteration count (and the time, ``seconds``) of the solve just done."""
         if self._H is None:
             return
         if not ok:
             self._H = None
         elif self._first_iterations is None:
-            self._first_iterations = max(iterations, 1)
+            self._first_iterations = self._fewest = max(iterations, 1)
         elif iterations > self.growth * self._first_iterations + 2:
             self._H = None  # rebuild at the next step
+        elif self.amortise and seconds is not None and iterations > 0:
+            # staleness: the iterations above the fewest since the build (the first solve, from
+            # a cold start, may take more than later ones)
+            self._fewest = min(self._fewest, iterations)
+            self._lost += (iterations - self._fewest) * seconds / iterations
+            if self._lost > self._build_time:
+                self._H = None
 
 
 # ----------------------------------------------------------------------------- the solve
@@ -834,8 +893,9 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     x0 = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
     if lagged is not None:
         M = lagged.operator(A, rows, n_particles, fine, method)
+        t0 = time.perf_counter()
         x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
-        lagged.report(iters, ok)
+        lagged.report(iters, ok, time.perf_counter() - t0)
         if not ok and lagged.reused:  # the lagged hierarchy was too stale: rebuild and retry
             M = lagged.operator(A, rows, n_particles, fine, method)
             x, iters2, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance,

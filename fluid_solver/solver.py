@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from numba import njit
 
 from . import monitors
 from .kernel import kernel_code, support_radius
@@ -37,12 +38,12 @@ from .neighbours import build_neighbours, cell_sort_order
 from .operators import (divergence, free_surface, gradient, near_surface, pair_geometry,
                         reference_number_density)
 from .particles import build_lattice
-from .ppe import assemble_ppe, degenerate_rows, floating_islands
+from .ppe import assemble_ppe, floating_islands
 from .pressure_solvers import LaggedPreconditioner, solve_ppe
 from .shifting import ops_shift_corrected
 from .solids import (VOLUME_PAIR_SKIN, SameMemberPairs, SolidParticles, overlapping_fluid,
                      renormalise_per_element, volume_ratio_increment)
-from .timestep import MAX_COURANT, adaptive_dt, check_fixed_dt
+from .timestep import MAX_COURANT, adaptive_dt, check_fixed_dt, max_speed
 from .walls import WallSet, mirrored_rows
 from .workspace import Workspace
 
@@ -158,6 +159,37 @@ def preflight(params, dimension, gravity, dt):
             radius=support_radius(kernel_code(params.kernel), h),
             gravity=np.asarray(gravity, dtype=float), x_fluid=lat.x)
     return lat.x.shape[0]
+
+
+@njit(cache=True)
+def _state_scan(x_new, x_old, v, p, lo, hi, check_axis):
+    """One serial pass over the new state for ``_check_blow_up`` (numpy's masks and reductions
+    took 1.8 ms per 2D 25k step, 9.5 ms per 3D 100k step): returns (the first row with a
+    non-finite x, v or p, else -1; the row of the largest displacement |x_new - x_old| and its
+    square; the first row outside [lo, hi] on the axes where ``check_axis`` is set, else -1)."""
+    n, dim = x_new.shape
+    out = -1
+    imax = 0
+    d2max = 0.0
+    for i in range(n):
+        finite = np.isfinite(p[i])
+        d2 = 0.0
+        outside = False
+        for a in range(dim):
+            xa = x_new[i, a]
+            finite = finite and np.isfinite(xa) and np.isfinite(v[i, a])
+            d = xa - x_old[i, a]
+            d2 += d * d
+            if check_axis[a] and not (xa >= lo[a] and xa <= hi[a]):
+                outside = True
+        if not finite:
+            return i, imax, d2max, out
+        if d2 > d2max:
+            d2max = d2
+            imax = i
+        if outside and out < 0:
+            out = i
+    return -1, imax, d2max, out
 
 
 class FluidSolver:
@@ -330,7 +362,7 @@ class FluidSolver:
         tm["operators"] = t2 - t1
         # 4. PPE (eq 4, PMS step 3)
         source = rho0 / dt * div + P.alpha_stab * rho0 * (1.0 - nd / self.n_ref) / dt ** 2
-        dirichlet = surface | degenerate_rows(nl.ptr, nl.idx, w, ghosts.src, n)
+        dirichlet = surface.copy()
         for attempt in range(2):
             rows = np.flatnonzero(~dirichlet)
             unknown = np.full(n, -1, dtype=np.int64)
@@ -339,6 +371,7 @@ class FluidSolver:
                 nl.ptr, nl.idx, w, n, ghosts.src, ghosts.c, unknown, rows, source,
                 workspace=self._ws, extras=True,
                 matrix_in_workspace=P.pressure_solver.preconditioner != "pyamg")
+            dirichlet[rows[extras.degenerate]] = True   # their rows read p = 0 already
             floating, closed = floating_islands(indptr, indices, data, rows, n, ISLAND_SIZE,
                                                 stats=extras.stats, fine=extras.fine)
             if not floating.any():
@@ -396,8 +429,7 @@ class FluidSolver:
                 nl, gw, vol_all, L, self._ghost_vectors(v_new, ghosts, None), dt=dt, h=self.h,
                 dx=self.dx, dim=dim, kind=self.kernel_kind, surface_mask=surface,
                 near_surface_mask=near, A=P.shifting.A, max_fraction=P.shifting.max_fraction,
-                speed=(float(np.sqrt(np.max(np.sum(v_new[:nf] ** 2, axis=1))))
-                       if P.shifting.speed == "max" else None),
+                speed=max_speed(v_new[:nf]) if P.shifting.speed == "max" else None,
                 still_mask=still, plain_mask=near)
             v_new[:nf] += corr[:nf]
             p_new[:nf] += np.einsum("ia,ia->i", gp[:nf], dr[:nf])
@@ -469,7 +501,7 @@ class FluidSolver:
         P = self.params
         if P.dt_mode == "fixed":
             return self.dt_max
-        vmax = float(np.sqrt(np.max(np.sum(self.v * self.v, axis=1)))) if len(self.v) else 0.0
+        vmax = max_speed(self.v)
         return adaptive_dt(h=self.h, nu=P.nu, gravity=self.gravity, vmax=vmax, cfl=P.cfl,
                            dt_max=self.dt_max)
 
@@ -488,30 +520,26 @@ class FluidSolver:
 
     def _check_blow_up(self, x, v, p, dt):
         step = self.step_index
-        if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(p).all()):
-            bad = ~(np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(v), axis=1)
-                    & np.isfinite(p))
-            i = int(np.flatnonzero(bad)[0])
+        lo, hi = self._domain
+        per = np.zeros(x.shape[1], dtype=np.bool_) if self.periodic is None else \
+            np.array(self.periodic, dtype=np.bool_)
+        bad, imax, d2max, out = _state_scan(x, self.x, v, p, lo, hi, ~per)
+        if bad >= 0:
+            i = bad
             raise FluidBlowUp(f"step {step}: particle {i} has a non-finite state "
                               f"(x={x[i].tolist()}, v={v[i].tolist()}, p={p[i]})")
-        d2 = np.sum((x - self.x) ** 2, axis=1)
-        if len(x) and np.sqrt(d2.max()) > MAX_COURANT * self.h:
-            i = int(np.argmax(d2))
-            raise FluidBlowUp(f"step {step}: particle {i} moved {np.sqrt(d2[i]):.3g} m > "
+        if len(x) and np.sqrt(d2max) > MAX_COURANT * self.h:
+            raise FluidBlowUp(f"step {step}: particle {imax} moved {np.sqrt(d2max):.3g} m > "
                               f"{MAX_COURANT:g} h in one step (dt = {dt:g} s too large, or the "
                               f"flow blew up)")
-        lo, hi = self._domain
-        out = np.any((x < lo) | (x > hi), axis=1)
-        if self.periodic is not None:
-            P = self.params.tank
-            per = np.array(self.periodic)
-            x[:, per] = np.asarray(P.lower)[per] + np.mod(x[:, per] - np.asarray(P.lower)[per],
-                                                          (np.asarray(P.upper) - np.asarray(P.lower))[per])
-            out = np.any(((x < lo) | (x > hi))[:, ~per], axis=1)
-        if out.any():
-            i = int(np.flatnonzero(out)[0])
+        if out >= 0:
+            i = out
             raise FluidBlowUp(f"step {step}: particle {i} left the domain [{lo.tolist()}, "
                               f"{hi.tolist()}] at x={x[i].tolist()}")
+        if per.any():
+            T = self.params.tank
+            low = np.asarray(T.lower)[per]
+            x[:, per] = low + np.mod(x[:, per] - low, (np.asarray(T.upper)[per] - low))
 
     # ------------------------------------------------------------------ solids (PMS)
     def solid_particle_forces(self):

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 #: adaptive dt = SAFETY * the smallest limit
 SAFETY = 0.9
@@ -23,6 +24,20 @@ SAFETY = 0.9
 FIXED_CFL_MARGIN = 2.5
 #: a particle moving more than this many h in one step is a blow-up
 MAX_COURANT = 1.0
+
+
+@njit(cache=True)
+def max_speed(v):
+    """max_i |v_i| over the rows of v (n, dim), 0 without rows: one serial pass (numpy's
+    np.sqrt(np.max(np.sum(v * v, axis=1))) allocates two temporaries and took 0.75 ms per
+    step for 25k particles)."""
+    m = 0.0
+    for i in range(v.shape[0]):
+        s = 0.0
+        for a in range(v.shape[1]):
+            s += v[i, a] * v[i, a]
+        m = max(m, s)
+    return np.sqrt(m)
 
 
 def viscous_limit(h, nu):

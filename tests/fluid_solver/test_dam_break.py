@@ -14,7 +14,11 @@ setting tried at L/dx = 20: shifting off, Laplacian morris, no pressure clipping
 threshold 0.9, h/dx = 2, CFL 0.1; the tongue is 3-4 particles thick, not a lone particle.  The
 model's energy is conserved to 2-3 % of the potential energy released.  The gap is what the
 model lacks against the experiment (gate removal, bed friction in the tip region, Dressler 1952 /
-Whitham 1955, 3D effects), so nothing is tuned to close it.  That comparison is kept as
+Whitham 1955, 3D effects), so nothing is tuned to close it.  A peer code gives the same gap:
+PySPH 1.0b2's incompressible scheme (SISPH) on its own K&O-like example at L/dx = 51 (column
+1.02 x 2.02 m, dt 5e-4 s; ``run_pysph_dam_break.sh``'s wrapper, ``--tf 0.57 --pfreq 40``, front
+= largest fluid x + dx/2 from the wall face) runs -1.8, +7.6, +12.1, +11.0, +15.0, +18.2 %
+against K&O at the same six times.  That comparison is kept as
 ``test_front_within_8_percent_of_koshizuka_oka`` marked xfail (not strict) so that it reports the
 gap; ``test_front_bracketed`` checks what the model must satisfy regardless: the front is never
 more than 8 % behind the experiment and never ahead of the ideal shallow-water (Ritter) front
@@ -64,8 +68,8 @@ def test_front_bracketed(front_history):
     assert np.all(s.x[:, 0] > 0) and np.all(s.x[:, 0] < 4 * L) and np.all(s.x[:, 1] > 0)
 
 
-@pytest.mark.xfail(reason="model front runs 9-19 % ahead of K&O after t* = 0.7, converged in dx "
-                          "(see module doc)",
+@pytest.mark.xfail(reason="model front runs 9-19 % ahead of K&O after t* = 0.7, converged in dx, "
+                          "as PySPH's SISPH does (see module doc)",
                    strict=False)
 def test_front_within_8_percent_of_koshizuka_oka(front_history):
     hist, _, _ = front_history

@@ -87,6 +87,56 @@ def test_ppe_assembly_extras_equal_the_separate_passes():
         assert np.array_equal(got, want)
 
 
+def test_degenerate_rows_become_dirichlet_inside_the_assembly():
+    """A row with no weight left outside its own mirror images (a lone particle in a corner)
+    is read off the merged diagonal: flagged exactly where sum_{j not own image} w_ij <=
+    DEGENERATE_FRACTION x the median row (numpy reference), and its row p_u = 0 gives the
+    solution of the system with that particle Dirichlet."""
+    from fluid_solver.ppe import DEGENERATE_FRACTION
+    rng = np.random.default_rng(4)
+    n_real, n_ghost = 60, 12
+    x = rng.random((n_real + n_ghost, 2))
+    nl = build_neighbours(x, n_real, 0.35, lower=(0, 0), upper=(1, 1))
+    src = rng.integers(0, n_real, n_ghost)
+    lone = 5
+    near = nl.idx[nl.ptr[lone]:nl.ptr[lone + 1]]
+    src[near[near >= n_real] - n_real] = lone          # its ghost neighbours: its own images
+    w = rng.random(nl.nnz) + 0.1
+    for k in range(nl.ptr[lone], nl.ptr[lone + 1]):
+        j = nl.idx[k]
+        if not (j >= n_real and src[j - n_real] == lone):
+            w[k] = 1e-9                                 # only its own images carry weight
+    assert np.any(near >= n_real)
+    c = rng.standard_normal(n_ghost)
+    source = rng.standard_normal(n_real)
+
+    def system(dirichlet):
+        rows = np.flatnonzero(~dirichlet)
+        unknown = np.full(n_real, -1)
+        unknown[rows] = np.arange(len(rows))
+        indptr, indices, data, b, extras = assemble_ppe(
+            nl.ptr, nl.idx, w, n_real, src, c, unknown, rows, source, extras=True)
+        A = np.zeros((len(rows), len(rows)))
+        for u in range(len(rows)):
+            A[u, indices[indptr[u]:indptr[u + 1]]] = data[indptr[u]:indptr[u + 1]]
+        p = np.zeros(n_real)
+        p[rows] = np.linalg.solve(A, b)
+        return rows, extras.degenerate, p
+
+    own = np.array([nl.idx[k] >= n_real and src[nl.idx[k] - n_real] == i
+                    for i in range(n_real) for k in range(nl.ptr[i], nl.ptr[i + 1])])
+    wsum = np.bincount(np.repeat(np.arange(n_real), np.diff(nl.ptr)), weights=w * ~own,
+                       minlength=n_real)
+    rows, deg, p = system(np.zeros(n_real, bool))
+    want = wsum <= DEGENERATE_FRACTION * np.median(wsum)
+    assert want[lone] and np.array_equal(rows[deg], np.flatnonzero(want))
+    dirichlet = np.zeros(n_real, bool)
+    dirichlet[want] = True
+    _, deg2, p_ref = system(dirichlet)
+    assert not deg2.any() and p[lone] == 0.0
+    assert np.allclose(p, p_ref, rtol=1e-10, atol=1e-12 * np.abs(p_ref).max())
+
+
 def test_island_components_from_the_fine_level_first_equal_the_plain_search():
     """floating_islands' two-pass component search (fine-level strong entries, then the strong
     entries that cross its components) gives the partition and labels of the plain union-find,
