@@ -316,7 +316,7 @@ def _sym_min_eigenvalue(m, dim):
 
 @njit(cache=True, inline="always")
 def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, limit2,
-                  min_singular):
+                  min_singular, morris, eta2, mw):
     m = np.zeros((dim, dim))
     s = vol[i] * w0
     for p in range(ptr[i], ptr[i + 1]):
@@ -327,19 +327,25 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
         f[p] = fp
         v = vol[j]
         s += v * kernel_w(r, h, dim, kind)
+        xg = 0.0
         for a in range(dim):
             g = fp * d[a]
+            xg += d[a] * g
             for b in range(dim):
                 m[a, b] += v * g * d[b]
+        if morris:      # laplacian._morris_row, the same arithmetic
+            mw[p] = 2.0 * v * xg / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + eta2)
     dens[i] = s
     lam[i] = _sym_min_eigenvalue(m, dim)
     _invert_or_clamp(m, L[i], limit2, min_singular)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f):
+def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw):
     """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
-    lambda_min of the moment matrix in one pass over the pairs.  The row code is specialised
+    lambda_min of the moment matrix in one pass over the pairs; with ``morris`` also the Morris
+    Laplacian weights (into mw), which need nothing else (a pass of their own over the pairs
+    cost 2.2 ms per 2D 25k step).  The row code is specialised
     on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
     constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
     per pair measured 1.4x slower)."""
@@ -350,37 +356,41 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f):
     lam = np.empty(n)
     w0 = kernel_w(0.0, h, dim, kind)
     lim = 1.0 / (min_singular * min_singular)
+    eta2 = (0.1 * h) ** 2       # laplacian.py's Morris eta = 0.1 h
     for i in prange(n):
         if dim == 2:
             if kind == WENDLAND_C2:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens, lam,
-                              lim, min_singular)
+                              lim, min_singular, morris, eta2, mw)
             else:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L, dens,
-                              lam, lim, min_singular)
+                              lam, lim, min_singular, morris, eta2, mw)
         elif kind == WENDLAND_C2:
             _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
-                          lim, min_singular)
+                          lim, min_singular, morris, eta2, mw)
         else:
             _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens, lam,
-                          lim, min_singular)
+                          lim, min_singular, morris, eta2, mw)
     return L, dens, lam
 
 
 def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=False,
-                  workspace=None):
+                  morris_weights=False, workspace=None):
     """(gw, L, number density) = kernel_gradients, correction_matrices, number_density fused
-    into one pass over the pairs; with ``return_eigenvalue`` also moment_min_eigenvalue.
-    With a ``workspace`` the factors F of gw are a view of its buffer (valid until the next
-    step)."""
+    into one pass over the pairs; with ``return_eigenvalue`` also moment_min_eigenvalue, with
+    ``morris_weights`` also the Morris Laplacian weights (laplacian.laplacian_weights with
+    model morris), last.  With a ``workspace`` the factors F of gw (and the weights) are views
+    of its buffers (valid until the next step)."""
     if int(dim) != nl.dim:
         raise ValueError(f"pair_geometry: dim {dim} does not match the neighbour list "
                          f"({nl.dim})")
     f = _ws.get(workspace, "geometry.f", nl.nnz)
+    mw = _ws.get(workspace, "laplacian.w", nl.nnz if morris_weights else 0)
     L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
-                                  float(min_singular), f)
+                                  float(min_singular), f, bool(morris_weights), mw)
     gw = KernelGradients(nl, float(h), int(kind), f)
-    return (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
+    out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
+    return out + (mw,) if morris_weights else out
 
 
 @njit(cache=True, inline="always")

@@ -339,15 +339,17 @@ class FluidSolver:
         tm["neighbours"] = t1 - t0
         # 2. operators
         vol_all = np.concatenate([self.vol, self.vol[ghosts.src]])
-        gw, L, nd, lam = pair_geometry(nl, vol_all, self.h, dim, self.kernel_kind,
-                                       return_eigenvalue=True, workspace=self._ws)
+        morris = self.laplacian_model == LAPLACIAN_MODELS["morris"]
+        gw, L, nd, lam, *w_morris = pair_geometry(
+            nl, vol_all, self.h, dim, self.kernel_kind, return_eigenvalue=True,
+            morris_weights=morris, workspace=self._ws)
         if P.free_surface:
             surface = free_surface(nd, reference=self.n_ref, threshold=P.surface_threshold,
                                    sparse_eigenvalue=lam, sparse_threshold=SPARSE_EIGENVALUE)
         else:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
-        w = self._laplacian(nl, gw, vol_all, L, near)
+        w = w_morris[0] if morris else self._laplacian(nl, gw, vol_all, L, near)
         # 3. viscous term (PMS step 1) and predictor (eq 2, PMS step 2)
         visc = P.nu * laplacian_apply(nl, w, self._ghost_vectors(self.v, ghosts, None,
                                                                  viscous=True))
@@ -488,9 +490,7 @@ class FluidSolver:
         interior rows keep the chosen model.  ``self.laplacian_fallback_rows`` counts the rows
         switched this step.
         """
-        model = self.laplacian_model
-        if model == LAPLACIAN_MODELS["morris"]:
-            return laplacian_weights(nl, gw, vol, L, self.h, model, workspace=self._ws)
+        model = self.laplacian_model     # (morris: the weights come from pair_geometry)
         w, heavy = laplacian_weights(nl, gw, vol, L, self.h, model, morris_rows=near,
                                      negative_limit=NEGATIVE_WEIGHT_LIMIT, workspace=self._ws,
                                      return_switched=True)

@@ -402,6 +402,20 @@ def test_pair_geometry_equals_separate_operators(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_pair_geometry_morris_weights_equal_the_laplacian_pass(dim):
+    """The Morris weights fused into the geometry pass (the solver's path for morris) are those
+    of laplacian_weights, and the other outputs do not change."""
+    c = Cloud(10 if dim == 2 else 6, dim, kind=WENDLAND_C2)
+    gw, L, dens, lam = pair_geometry(c.nl, c.vol, c.h, dim, c.kind, return_eigenvalue=True)
+    gw2, L2, dens2, lam2, w = pair_geometry(c.nl, c.vol, c.h, dim, c.kind,
+                                            return_eigenvalue=True, morris_weights=True)
+    ref = laplacian_weights(c.nl, gw, c.vol, L, c.h, LAPLACIAN_MODELS["morris"])
+    np.testing.assert_allclose(w, ref, rtol=1e-13, atol=1e-14 * np.abs(ref).max())
+    assert np.array_equal(np.asarray(gw2), np.asarray(gw)) and np.array_equal(L2, L)
+    assert np.array_equal(dens2, dens) and np.array_equal(lam2, lam)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_operators_with_candidate_only_rows(dim):
     """Query particles first, 'ghost' rows (candidates only) after them, as the solver lays them
     out: fields of length n_total, results of length n_query, linear/quadratic exactness kept."""
