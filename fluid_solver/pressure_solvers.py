@@ -25,7 +25,6 @@ unknowns), ``jacobi`` and ``none`` (numba loops).  ``gmres`` always runs through
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numba
@@ -761,13 +760,14 @@ class LaggedPreconditioner:
     only the interpolation P0 and the coarse operators are lagged.  Unknowns are matched through
     their particle ids: row u of P0 becomes the row of the unknown that carried the same particle
     at the build, and unknowns new since then get an empty row (the smoother alone treats them).
-    Rebuilt when the solve time lost to its staleness pays for a new build: the iterations above
-    the fewest of any solve since the build, times the time per iteration, summed over the
-    solves since, exceed the build's own time (``amortise``).  A build costs about 26
-    iterations, in 2D (25k dam break: 86 ms) as in 3D (100k: 1.7 s).  Against the former fixed
-    rebuild every 25 steps: 2D, 200 steps, morris 2 builds instead of 8 (10 % more
-    iterations), full_inverse 6 instead of 8; 3D, 58 steps, one build and 155 iterations
-    instead of 3 builds and 190.  Also rebuilt when the iteration count grows past ``growth``
+    Rebuilt when the iterations lost to its staleness pay for a new build: the iterations above
+    the fewest of any solve since the build, summed over the solves since, exceed
+    ``build_iterations``, the measured cost of a build in iterations (about 26, in 2D -- 25k
+    dam break, 86 ms -- as in 3D -- 100k, 1.7 s).  Counted in iterations, not seconds, so that
+    a run repeats exactly (a timed rule rebuilt at steps that depended on the machine's load).
+    Against the former fixed rebuild every 25 steps: 2D, 200 steps, 4 builds instead of 8, with
+    2 % (morris) and 9 % (full_inverse) more iterations; 3D, 58 steps, one build took 155
+    iterations, a rebuild every 25 steps 190.  Also rebuilt when the iteration count grows past ``growth``
     times that of the first solve (+2), when fewer than ``min_overlap`` of the unknowns are
     shared, after ``max_age`` steps, or when a solve fails.  Non-AMG preconditioners (ILU below
     ``AUTO_AMG_SIZE`` unknowns, Jacobi, none) are rebuilt each step; ``pyamg`` keeps the former
@@ -775,9 +775,9 @@ class LaggedPreconditioner:
     """
 
     def __init__(self, kind: str, *, max_age: int = 200, growth: float = 2.0,
-                 min_overlap: float = 0.95, amortise: bool = True):
+                 min_overlap: float = 0.95, build_iterations: float = 26.0):
         self.kind, self.max_age, self.growth, self.min_overlap = kind, max_age, growth, min_overlap
-        self.amortise = amortise
+        self.build_iterations = build_iterations
         self._H = None
         self.builds = 0
         self.reused = False
@@ -804,7 +804,6 @@ class LaggedPreconditioner:
                     return _Operator(A, "amg", self._H, self._H.mapped_P0(pos),
                                      fine=filtered(A) if fine is None else fine)
                 return self._mapped_pyamg(A, pos, shared)
-        t0 = time.perf_counter()
         if kind == "amg":
             fine = filtered(A) if fine is None else fine
             self._H = AMGHierarchy(_parts_matrix(fine, n))
@@ -812,8 +811,7 @@ class LaggedPreconditioner:
         else:
             self._H = make_preconditioner(A, "pyamg")
             M = self._H
-        self._build_time = time.perf_counter() - t0
-        self._lost = 0.0
+        self._lost = 0
         self._pos = np.full(n_particles, -1, dtype=np.int64)
         self._pos[rows] = np.arange(n)
         self._n0 = n
@@ -839,8 +837,8 @@ class LaggedPreconditioner:
             return z
         return spla.LinearOperator((n, n), matvec=apply, dtype=float)
 
-    def report(self, iterations: int, ok: bool = True, seconds: float | None = None):
-        """Feed back the iteration count (and the time, ``seconds``) of the solve just done."""
+    def report(self, iterations: int, ok: bool = True):
+        """Feed back the iteration count of the solve just done."""
         if self._H is None:
             return
         if not ok:
@@ -849,12 +847,12 @@ class LaggedPreconditioner:
             self._first_iterations = self._fewest = max(iterations, 1)
         elif iterations > self.growth * self._first_iterations + 2:
             self._H = None  # rebuild at the next step
-        elif self.amortise and seconds is not None and iterations > 0:
+        else:
             # staleness: the iterations above the fewest since the build (the first solve, from
             # a cold start, may take more than later ones)
             self._fewest = min(self._fewest, iterations)
-            self._lost += (iterations - self._fewest) * seconds / iterations
-            if self._lost > self._build_time:
+            self._lost += iterations - self._fewest
+            if self._lost > self.build_iterations:
                 self._H = None
 
 
@@ -893,9 +891,8 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     x0 = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
     if lagged is not None:
         M = lagged.operator(A, rows, n_particles, fine, method)
-        t0 = time.perf_counter()
         x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
-        lagged.report(iters, ok, time.perf_counter() - t0)
+        lagged.report(iters, ok)
         if not ok and lagged.reused:  # the lagged hierarchy was too stale: rebuild and retry
             M = lagged.operator(A, rows, n_particles, fine, method)
             x, iters2, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance,

@@ -202,24 +202,23 @@ def test_stale_lagged_hierarchy_is_rebuilt():
 
 
 def test_lagged_hierarchy_is_rebuilt_once_staleness_costs_a_build():
-    """The amortisation rule: the solve time lost to a stale hierarchy (iterations above the
-    fewest since the build, times the time per iteration) summed over the solves; a rebuild is
-    due once it exceeds the build's time, not before."""
+    """The amortisation rule: the iterations lost to a stale hierarchy (those above the fewest
+    since the build) summed over the solves; a rebuild is due once they exceed the cost of a
+    build in iterations, not before.  Counted in iterations, so a run repeats exactly."""
     A = ppe_like(40)
     N = A.shape[0]
-    lag = LaggedPreconditioner("amg", max_age=10 ** 6)
+    lag = LaggedPreconditioner("amg", max_age=10 ** 6, build_iterations=10)
     lag.operator(A, np.arange(N), N)
     assert lag.builds == 1
-    lag._build_time = 1.05                      # a build of 1.05 s (the measured one: ms)
-    lag.report(9, True, 0.9)                    # the first solve: the growth reference
-    lag.report(5, True, 0.5)                    # the fewest: loses nothing
+    lag.report(9)                               # the first solve: the growth reference
+    lag.report(5)                               # the fewest: loses nothing
     for _ in range(4):
-        lag.report(7, True, 0.7)                # 2 iterations of 0.1 s lost each: 0.8 s in all
+        lag.report(7)                           # 2 iterations lost each: 8 in all
     lag.operator(A, np.arange(N), N)
     assert lag.builds == 1 and lag.reused
-    lag.report(7, True, 0.7)                    # 1.0 s: not yet the build's time
+    lag.report(7)                               # 10: not yet more than a build
     lag.operator(A, np.arange(N), N)
     assert lag.builds == 1
-    lag.report(6, True, 0.6)                    # 1.1 s > 1.05 s: rebuild at the next step
+    lag.report(6)                               # 11 > 10: rebuild at the next step
     lag.operator(A, np.arange(N), N)
     assert lag.builds == 2 and not lag.reused
