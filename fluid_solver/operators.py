@@ -327,13 +327,14 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
         f[p] = fp
         v = vol[j]
         s += v * kernel_w(r, h, dim, kind)
-        xg = 0.0
         for a in range(dim):
             g = fp * d[a]
-            xg += d[a] * g
             for b in range(dim):
                 m[a, b] += v * g * d[b]
         if morris:      # laplacian._morris_row, the same arithmetic
+            xg = 0.0
+            for a in range(dim):
+                xg += d[a] * (fp * d[a])
             mw[p] = 2.0 * v * xg / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + eta2)
     dens[i] = s
     lam[i] = _sym_min_eigenvalue(m, dim)

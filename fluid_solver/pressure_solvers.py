@@ -766,12 +766,12 @@ class LaggedPreconditioner:
     dam break, 86 ms -- as in 3D -- 100k, 1.7 s).  Counted in iterations, not seconds, so that
     a run repeats exactly (a timed rule rebuilt at steps that depended on the machine's load).
     Against the former fixed rebuild every 25 steps: 2D, 200 steps, 4 builds instead of 8, with
-    2 % (morris) and 9 % (full_inverse) more iterations; 3D, 58 steps, one build took 155
-    iterations, a rebuild every 25 steps 190.  Also rebuilt when the iteration count grows past ``growth``
-    times that of the first solve (+2), when fewer than ``min_overlap`` of the unknowns are
-    shared, after ``max_age`` steps, or when a solve fails.  Non-AMG preconditioners (ILU below
-    ``AUTO_AMG_SIZE`` unknowns, Jacobi, none) are rebuilt each step; ``pyamg`` keeps the former
-    mapped reuse of pyamg's own V-cycle.
+    2 % (morris) and 9 % (full_inverse) more iterations; 3D, 58 steps, 2 builds and 170
+    iterations instead of 3 and 190.  Also rebuilt when the iteration count grows past
+    ``growth`` times that of the first solve (+2), when fewer than ``min_overlap`` of the
+    unknowns are shared, after ``max_age`` steps, or when a solve fails.  Non-AMG
+    preconditioners (ILU below ``AUTO_AMG_SIZE`` unknowns, Jacobi, none) are rebuilt each step;
+    ``pyamg`` keeps the former mapped reuse of pyamg's own V-cycle.
     """
 
     def __init__(self, kind: str, *, max_age: int = 200, growth: float = 2.0,
