@@ -147,40 +147,63 @@ _Q_EXPONENTS_3D = ((1, 0, 0), (0, 1, 0), (0, 0, 1), (2, 0, 0), (0, 2, 0), (0, 0,
 
 
 @njit(cache=True, inline="always")
-def _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
-    """Distinct moments of row i's full-inverse system (2D), see _full_inverse_row: with
-    xi = x_ij / h, rho2 = |xi|^2, u = V (gw . xi) h / rho2 (= V h^2 F, gw = F x_ij) and
-    cw = V (x_ij . L_i gw) / rho2^2 (eq 8 scaled by h^4):
-    mu[5 a + b] = sum u x^a y^b (degrees 2 and 3), mc[5 a + b] = sum cw x^a y^b (degrees 3, 4).
-    cw goes to w[p] for the weights pass."""
-    l00, l01, l10, l11 = L[i, 0, 0], L[i, 0, 1], L[i, 1, 0], L[i, 1, 1]
+def _gather_row(i, ptr, idx, xpos, box, gf, vol, L, h, s, dim):
+    """Row i's pair data for the full-inverse system, into the contiguous scratch s (5 x the
+    row length): xi = x_ij / h (s[0], s[1], s[2] in 3D), u = V (gw . xi) h / rho2 = V h^2 F
+    (s[3], gw = F x_ij, rho2 = |xi|^2) and cw = V (x_ij . L_i gw) / rho2^2 (s[4], eq 8 scaled
+    by h^4).  The moment and weight loops then read no neighbour data: with the gathers of
+    x_j and V_j out of them, LLVM vectorises their sums (3D 100k dam break: the full-inverse
+    weights 123 -> 70 ms per step).  Returns the row length."""
+    if dim == 2:
+        l00, l01, l02, l10, l11, l12 = L[i, 0, 0], L[i, 0, 1], 0.0, L[i, 1, 0], L[i, 1, 1], 0.0
+        l20, l21, l22 = 0.0, 0.0, 0.0
+    else:
+        l00, l01, l02 = L[i, 0, 0], L[i, 0, 1], L[i, 0, 2]
+        l10, l11, l12 = L[i, 1, 0], L[i, 1, 1], L[i, 1, 2]
+        l20, l21, l22 = L[i, 2, 0], L[i, 2, 1], L[i, 2, 2]
     inv_h = 1.0 / h
-    u20 = u11 = u02 = u30 = u21 = u12 = u03 = 0.0
-    c30 = c21 = c12 = c03 = c40 = c31 = c22 = c13 = c04 = 0.0
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
-        d = pair_vector(xpos, box, i, j, 2)
-        f = gf[p]
+    p0 = ptr[i]
+    m = ptr[i + 1] - p0
+    for k in range(m):
+        j = idx[p0 + k]
+        d = pair_vector(xpos, box, i, j, dim)
+        f = gf[p0 + k]
         v = vol[j]
-        x = d[0] * inv_h
-        y = d[1] * inv_h
         g0 = f * d[0]
         g1 = f * d[1]
-        rho2 = x * x + y * y
+        g2 = f * d[2]
+        rho2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * (inv_h * inv_h)
         if rho2 > 0.0:
             inv = 1.0 / rho2
-            xgt = d[0] * (l00 * g0 + l01 * g1) + d[1] * (l10 * g0 + l11 * g1)
-            cw = v * xgt * inv * inv
-            u = v * h * (g0 * x + g1 * y) * inv
+            xgt = (d[0] * (l00 * g0 + l01 * g1 + l02 * g2)
+                   + d[1] * (l10 * g0 + l11 * g1 + l12 * g2)
+                   + d[2] * (l20 * g0 + l21 * g1 + l22 * g2))
+            s[4, k] = v * xgt * inv * inv
+            s[3, k] = v * h * h * f
         else:
-            cw = 0.0
-            u = 0.0
-        w[p] = cw
-        ux = u * x
-        uy = u * y
-        uxx = ux * x
-        uxy = ux * y
-        uyy = uy * y
+            s[4, k] = 0.0
+            s[3, k] = 0.0
+        s[0, k] = d[0] * inv_h
+        s[1, k] = d[1] * inv_h
+        s[2, k] = d[2] * inv_h
+    return m
+
+
+@njit(cache=True, inline="always")
+def _moments_2d(m, s, mu, mc):
+    """Distinct moments of a row's full-inverse system (2D), see _full_inverse_row, from its
+    gathered pair data s (_gather_row): mu[5 a + b] = sum u x^a y^b (degrees 2 and 3),
+    mc[5 a + b] = sum cw x^a y^b (degrees 3 and 4)."""
+    u20 = u11 = u02 = u30 = u21 = u12 = u03 = 0.0
+    c30 = c21 = c12 = c03 = c40 = c31 = c22 = c13 = c04 = 0.0
+    for k in range(m):
+        x = s[0, k]
+        y = s[1, k]
+        u = s[3, k]
+        cw = s[4, k]
+        uxx = u * (x * x)
+        uxy = u * (x * y)
+        uyy = u * (y * y)
         u20 += uxx
         u11 += uxy
         u02 += uyy
@@ -188,22 +211,17 @@ def _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
         u21 += uxx * y
         u12 += uyy * x
         u03 += uyy * y
-        cx = cw * x
-        cy = cw * y
-        cxx = cx * x
-        cxy = cx * y
-        cyy = cy * y
+        cxx = cw * (x * x)
+        cyy = cw * (y * y)
         c30 += cxx * x
         c21 += cxx * y
         c12 += cyy * x
         c03 += cyy * y
-        xx = x * x
-        yy = y * y
-        c40 += cxx * xx
+        c40 += cxx * (x * x)
         c31 += cxx * (x * y)
-        c22 += cxx * yy
+        c22 += cxx * (y * y)
         c13 += cyy * (x * y)
-        c04 += cyy * yy
+        c04 += cyy * (y * y)
     mu[10] = u20
     mu[6] = u11
     mu[2] = u02
@@ -223,59 +241,28 @@ def _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
 
 
 @njit(cache=True, inline="always")
-def _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
+def _moments_3d(m, s, mu, mc):
     """The 3D version of _moments_2d: mu[25 a + 5 b + c] = sum u x^a y^b z^c (degrees 2 and 3: 16
-    distinct moments), mc[25 a + 5 b + c] = sum cw x^a y^b z^c (degrees 3 and 4: 25) -- the 81 entries
-    of the 9 x 9 system hold only these 41 sums."""
-    l00, l01, l02 = L[i, 0, 0], L[i, 0, 1], L[i, 0, 2]
-    l10, l11, l12 = L[i, 1, 0], L[i, 1, 1], L[i, 1, 2]
-    l20, l21, l22 = L[i, 2, 0], L[i, 2, 1], L[i, 2, 2]
-    inv_h = 1.0 / h
+    distinct moments), mc[25 a + 5 b + c] = sum cw x^a y^b z^c (degrees 3 and 4: 25) -- the 81
+    entries of the 9 x 9 system hold only these 41 sums.  Three loops of 16, 10 and 15 sums
+    over the row (one loop of 41 would not fit the vector registers)."""
     u200 = u020 = u002 = u110 = u011 = u101 = 0.0
     u300 = u030 = u003 = u210 = u201 = u120 = u021 = u102 = u012 = u111 = 0.0
-    c300 = c030 = c003 = c210 = c201 = c120 = c021 = c102 = c012 = c111 = 0.0
-    c400 = c040 = c004 = c310 = c301 = c130 = c031 = c103 = c013 = 0.0
-    c220 = c202 = c022 = c211 = c121 = c112 = 0.0
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
-        d = pair_vector(xpos, box, i, j, 3)
-        f = gf[p]
-        v = vol[j]
-        x = d[0] * inv_h
-        y = d[1] * inv_h
-        z = d[2] * inv_h
-        g0 = f * d[0]
-        g1 = f * d[1]
-        g2 = f * d[2]
-        rho2 = x * x + y * y + z * z
-        if rho2 > 0.0:
-            inv = 1.0 / rho2
-            xgt = (d[0] * (l00 * g0 + l01 * g1 + l02 * g2)
-                   + d[1] * (l10 * g0 + l11 * g1 + l12 * g2)
-                   + d[2] * (l20 * g0 + l21 * g1 + l22 * g2))
-            cw = v * xgt * inv * inv
-            u = v * h * (g0 * x + g1 * y + g2 * z) * inv
-        else:
-            cw = 0.0
-            u = 0.0
-        w[p] = cw
-        xx = x * x
-        yy = y * y
-        zz = z * z
-        xy = x * y
-        yz = y * z
-        zx = z * x
-        # u moments, degrees 2 and 3
-        uxx = u * xx
-        uyy = u * yy
-        uzz = u * zz
-        uxy = u * xy
+    for k in range(m):
+        x = s[0, k]
+        y = s[1, k]
+        z = s[2, k]
+        u = s[3, k]
+        uxx = u * (x * x)
+        uyy = u * (y * y)
+        uzz = u * (z * z)
+        uxy = u * (x * y)
         u200 += uxx
         u020 += uyy
         u002 += uzz
         u110 += uxy
-        u011 += u * yz
-        u101 += u * zx
+        u011 += u * (y * z)
+        u101 += u * (z * x)
         u300 += uxx * x
         u030 += uyy * y
         u003 += uzz * z
@@ -286,11 +273,15 @@ def _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
         u102 += uzz * x
         u012 += uzz * y
         u111 += uxy * z
-        # cw moments, degrees 3 and 4
-        cxx = cw * xx
-        cyy = cw * yy
-        czz = cw * zz
-        cxy = cw * xy
+    c300 = c030 = c003 = c210 = c201 = c120 = c021 = c102 = c012 = c111 = 0.0
+    for k in range(m):
+        x = s[0, k]
+        y = s[1, k]
+        z = s[2, k]
+        cw = s[4, k]
+        cxx = cw * (x * x)
+        cyy = cw * (y * y)
+        czz = cw * (z * z)
         c300 += cxx * x
         c030 += cyy * y
         c003 += czz * z
@@ -300,22 +291,35 @@ def _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
         c021 += cyy * z
         c102 += czz * x
         c012 += czz * y
-        c111 += cxy * z
+        c111 += cw * (x * y) * z
+    c400 = c040 = c004 = c310 = c301 = c130 = c031 = c103 = c013 = 0.0
+    c220 = c202 = c022 = c211 = c121 = c112 = 0.0
+    for k in range(m):
+        x = s[0, k]
+        y = s[1, k]
+        z = s[2, k]
+        cw = s[4, k]
+        xx = x * x
+        yy = y * y
+        zz = z * z
+        cxx = cw * xx
+        cyy = cw * yy
+        czz = cw * zz
         c400 += cxx * xx
         c040 += cyy * yy
         c004 += czz * zz
-        c310 += cxx * xy
-        c301 += cxx * zx
-        c130 += cyy * xy
-        c031 += cyy * yz
-        c103 += czz * zx
-        c013 += czz * yz
+        c310 += cxx * (x * y)
+        c301 += cxx * (z * x)
+        c130 += cyy * (x * y)
+        c031 += cyy * (y * z)
+        c103 += czz * (z * x)
+        c013 += czz * (y * z)
         c220 += cxx * yy
         c202 += cxx * zz
         c022 += cyy * zz
-        c211 += cxx * yz
-        c121 += cyy * zx
-        c112 += czz * xy
+        c211 += cxx * (y * z)
+        c121 += cyy * (z * x)
+        c112 += czz * (x * y)
     mu[50] = u200
     mu[10] = u020
     mu[2] = u002
@@ -361,7 +365,7 @@ def _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc):
 
 @njit(cache=True, inline="always")
 def _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative_limit, w,
-                      dim, ns, bt, rhs, mu, mc):
+                      dim, ns, bt, rhs, mu, mc, s):
     """Asai 2023 full-inverse weights of row i (eqs 7-11, joint gradient/Hessian form).
 
     With xi = x_ij / h, s = s(xi) (eq 10), q_j = (xi, s / 2) and psi_j = (V gw h, V C s)
@@ -376,14 +380,15 @@ def _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative
     sum_j u xi^e or sum_j cw xi^e of a monomial of degree 2-4 (_moments_2d/_3d): 41 distinct
     sums in 3D (16 in 2D) accumulated per pair instead of the 81 (25) products of the outer
     product.  dim and ns = 3 (2D) / 6 (3D) are literals (constant trip counts); bt (nu x nu),
-    rhs (nu), mu and mc (dense moment tables indexed by exponents) are the caller's per-thread
-    scratch.
+    rhs (nu), mu and mc (dense moment tables indexed by exponents) and s (the gathered pair
+    data, _gather_row) are the caller's per-thread scratch.
     """
     nu = dim + ns
+    m = _gather_row(i, ptr, idx, xpos, box, gf, vol, L, h, s, dim)
     if dim == 2:
-        _moments_2d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc)
+        _moments_2d(m, s, mu, mc)
     else:
-        _moments_3d(i, ptr, idx, xpos, box, gf, vol, L, h, w, mu, mc)
+        _moments_3d(m, s, mu, mc)
     for a in range(nu):             # B^T[a, c] = sum_j q_a psi_c
         fa = 1.0 if a < dim else 0.5
         for c in range(nu):
@@ -391,55 +396,53 @@ def _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative
                 ea = _Q_EXPONENTS_2D[a]
                 ec = _Q_EXPONENTS_2D[c]
                 k = (ea[0] + ec[0]) * 5 + ea[1] + ec[1]
-                m = mu[k] if c < dim else mc[k]
+                mm = mu[k] if c < dim else mc[k]
             else:
                 ea = _Q_EXPONENTS_3D[a]
                 ec = _Q_EXPONENTS_3D[c]
                 k = ((ea[0] + ec[0]) * 5 + ea[1] + ec[1]) * 5 + ea[2] + ec[2]
-                m = mu[k] if c < dim else mc[k]
-            bt[a, c] = fa * m
+                mm = mu[k] if c < dim else mc[k]
+            bt[a, c] = fa * mm
         rhs[a] = 1.0 if dim <= a < 2 * dim else 0.0   # lap = f_xx + f_yy (+ f_zz)
     ratio = _solve_pivoted(bt, rhs, nu)
     if not ratio >= pivot_tol:
         return 0
-    # w_j = (y_g . V h gw + cw y_s . s) / h^2 with y = B^-T e; the coefficients go to scalars
-    # (w is written in the loop, and the compiler cannot tell that it does not alias rhs)
-    c0 = rhs[0] * h
-    c1 = rhs[1] * h
+    # w_j = (y_g . V h gw + cw y_s . s) / h^2 = (u y_g . xi + cw y_s . s) / h^2, y = B^-T e;
+    # the coefficients go to scalars (w is written in the loop, and the compiler cannot tell
+    # that it does not alias rhs)
+    inv_h2 = 1.0 / (h * h)
+    r0 = rhs[0] * inv_h2
+    r1 = rhs[1] * inv_h2
     if dim == 2:
-        c2 = 0.0
+        r2 = 0.0
         q0, q1, q2, q3, q4, q5 = rhs[2], rhs[3], 0.0, rhs[4], 0.0, 0.0
     else:
-        c2 = rhs[2] * h
+        r2 = rhs[2] * inv_h2
         q0, q1, q2, q3, q4, q5 = rhs[3], rhs[4], rhs[5], rhs[6], rhs[7], rhs[8]
+    q0 *= inv_h2
+    q1 *= inv_h2
+    q2 *= inv_h2
+    q3 *= inv_h2
+    q4 *= inv_h2
+    q5 *= inv_h2
     total = 0.0
     neg = 0.0
     pos = 0.0
-    inv_h = 1.0 / h
-    inv_h2 = inv_h * inv_h
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
-        d = pair_vector(xpos, box, i, j, dim)
-        f = gf[p]
-        v = vol[j]
-        cw = w[p]
-        x = d[0] * inv_h
-        y = d[1] * inv_h
+    p0 = ptr[i]
+    for k in range(m):
+        x = s[0, k]
+        y = s[1, k]
         if dim == 2:
-            acc = v * (c0 * (f * d[0]) + c1 * (f * d[1]))
-            acc += cw * (q0 * x * x + q1 * y * y + q3 * x * y)
+            wp = s[3, k] * (r0 * x + r1 * y) + s[4, k] * (q0 * x * x + q1 * y * y + q3 * x * y)
         else:
-            z = d[2] * inv_h
-            acc = v * (c0 * (f * d[0]) + c1 * (f * d[1]) + c2 * (f * d[2]))
-            acc += cw * (q0 * x * x + q1 * y * y + q2 * z * z + q3 * x * y + q4 * y * z
-                         + q5 * z * x)
-        wp = acc * inv_h2
-        w[p] = wp
+            z = s[2, k]
+            wp = (s[3, k] * (r0 * x + r1 * y + r2 * z)
+                  + s[4, k] * (q0 * x * x + q1 * y * y + q2 * z * z + q3 * x * y
+                               + q4 * y * z + q5 * z * x))
+        w[p0 + k] = wp
         total += wp
-        if wp < 0.0:
-            neg -= wp
-        else:
-            pos += wp
+        neg -= min(wp, 0.0)
+        pos += max(wp, 0.0)
     if not (np.isfinite(total) and total > 0.0):
         return 0
     return 2 if neg > negative_limit * pos else 1
@@ -473,7 +476,7 @@ def _negative_heavy(i, ptr, w, limit):
 
 @njit(cache=True, inline="always")
 def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
-                 negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy, dim, ns):
+                 negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy, dim, ns):
     """The weights of row i (see _laplacian_weights); dim and ns are literals."""
     if model == MORRIS or morris_rows[i]:
         _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
@@ -483,7 +486,7 @@ def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris
         res = 0
     else:
         res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
-                                negative_limit, w, dim, ns, bt, rhs, mu, mc)
+                                negative_limit, w, dim, ns, bt, rhs, mu, mc, s)
         if res == 0:
             _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
             fell[i] = 1
@@ -494,7 +497,7 @@ def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
-                       negative_limit, w, nblock):
+                       negative_limit, w, nblock, max_row):
     """Pair weights of the chosen Laplacian model into w; Morris weights in the rows where
     morris_rows is set and in consistent-model rows whose negative weights exceed
     negative_limit x their positive ones.  Returns (full_inverse rows that fell back to
@@ -502,7 +505,8 @@ def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, mor
     positions xpos (neighbours.pair_vector), kernel gradients gw = F x_ij from the factors gf.
 
     The rows run in ``nblock`` blocks (a few per thread) that share the small scratch arrays
-    of the full-inverse solve: one allocation per block instead of several per row."""
+    of the full-inverse solve: one allocation per block instead of several per row;
+    ``max_row`` is the longest row (the gathered pair data, _gather_row)."""
     n = ptr.shape[0] - 1
     dim = xpos.shape[1]
     nu = dim + (3 if dim == 2 else 6)
@@ -514,14 +518,15 @@ def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, mor
         rhs = np.empty(nu)
         mu = np.zeros(125)          # moment tables, flat index (a * 5 + b) * 5 + c
         mc = np.zeros(125)
+        s = np.empty((5, max_row if model == FULL_INVERSE else 0))  # gathered pair data
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
             if dim == 2:
                 _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
-                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy,
+                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy,
                              2, 3)
             else:
                 _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
-                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, fell, heavy,
+                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy,
                              3, 6)
     return fell.sum(), heavy.sum()
 
@@ -548,7 +553,8 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
     w = _ws.get(workspace, "laplacian.w", nl.nnz)
     fell, heavy = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
                                      float(pivot_tol), mask, float(negative_limit), w,
-                                     min(n, 16 * numba.get_num_threads()))
+                                     min(n, 16 * numba.get_num_threads()),
+                                     int(np.max(np.diff(nl.ptr))) if n else 0)
     out = (w,)
     if return_fallbacks:
         out += (int(fell),)
