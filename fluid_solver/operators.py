@@ -59,6 +59,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -316,40 +317,65 @@ def _sym_min_eigenvalue(m, dim):
 
 @njit(cache=True, inline="always")
 def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, limit2,
-                  min_singular, morris, eta2, mw):
-    m = np.zeros((dim, dim))
-    s = vol[i] * w0
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+                  min_singular, morris, eta2, mw, s, m):
+    """Row i of _pair_geometry.  Its x_ij and V_j are gathered first into the contiguous
+    scratch s (4 x the row length): the kernel, moment and density sums then run over
+    contiguous data, and LLVM vectorises them (as in laplacian._gather_row).  m: (dim, dim)
+    scratch for the moment matrix M_i = sum_j V_j F_ij x_ij (x) x_ij (eq 6, symmetric)."""
+    p0 = ptr[i]
+    n = ptr[i + 1] - p0
+    for k in range(n):
+        j = idx[p0 + k]
         d = pair_vector(x, box, i, j, dim)
-        r = pair_distance(d)
+        s[0, k] = d[0]
+        s[1, k] = d[1]
+        s[2, k] = d[2]
+        s[3, k] = vol[j]
+    nd = vol[i] * w0
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for k in range(n):
+        d0 = s[0, k]
+        d1 = s[1, k]
+        d2 = s[2, k]
+        v = s[3, k]
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        r = np.sqrt(r2)
         fp = kernel_gradient_factor(r, h, dim, kind)
-        f[p] = fp
-        v = vol[j]
-        s += v * kernel_w(r, h, dim, kind)
-        for a in range(dim):
-            g = fp * d[a]
-            for b in range(dim):
-                m[a, b] += v * g * d[b]
+        f[p0 + k] = fp
+        nd += v * kernel_w(r, h, dim, kind)
+        vf = v * fp
+        m00 += vf * d0 * d0
+        m01 += vf * d0 * d1
+        m11 += vf * d1 * d1
+        if dim == 3:
+            m02 += vf * d0 * d2
+            m12 += vf * d1 * d2
+            m22 += vf * d2 * d2
         if morris:      # laplacian._morris_row, the same arithmetic
-            xg = 0.0
-            for a in range(dim):
-                xg += d[a] * (fp * d[a])
-            mw[p] = 2.0 * v * xg / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + eta2)
-    dens[i] = s
+            mw[p0 + k] = 2.0 * vf * r2 / (r2 + eta2)
+    m[0, 0] = m00
+    m[0, 1] = m[1, 0] = m01
+    m[1, 1] = m11
+    if dim == 3:
+        m[0, 2] = m[2, 0] = m02
+        m[1, 2] = m[2, 1] = m12
+        m[2, 2] = m22
+    dens[i] = nd
     lam[i] = _sym_min_eigenvalue(m, dim)
     _invert_or_clamp(m, L[i], limit2, min_singular)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw):
+def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, nblock,
+                   max_row):
     """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
     lambda_min of the moment matrix in one pass over the pairs; with ``morris`` also the Morris
     Laplacian weights (into mw), which need nothing else (a pass of their own over the pairs
     cost 2.2 ms per 2D 25k step).  The row code is specialised
     on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
     constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
-    per pair measured 1.4x slower)."""
+    per pair measured 1.4x slower).  The rows run in ``nblock`` blocks, each with its own
+    scratch for the longest row ``max_row``."""
     n = ptr.shape[0] - 1
     dim = x.shape[1]
     L = np.empty((n, dim, dim))
@@ -358,20 +384,23 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw):
     w0 = kernel_w(0.0, h, dim, kind)
     lim = 1.0 / (min_singular * min_singular)
     eta2 = (0.1 * h) ** 2       # laplacian.py's Morris eta = 0.1 h
-    for i in prange(n):
-        if dim == 2:
-            if kind == WENDLAND_C2:
-                _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens, lam,
-                              lim, min_singular, morris, eta2, mw)
+    for blk in prange(nblock):
+        s = np.empty((4, max_row))
+        m = np.empty((dim, dim))
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            if dim == 2:
+                if kind == WENDLAND_C2:
+                    _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens,
+                                  lam, lim, min_singular, morris, eta2, mw, s, m)
+                else:
+                    _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L,
+                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m)
+            elif kind == WENDLAND_C2:
+                _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
+                              lim, min_singular, morris, eta2, mw, s, m)
             else:
-                _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L, dens,
-                              lam, lim, min_singular, morris, eta2, mw)
-        elif kind == WENDLAND_C2:
-            _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
-                          lim, min_singular, morris, eta2, mw)
-        else:
-            _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens, lam,
-                          lim, min_singular, morris, eta2, mw)
+                _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens,
+                              lam, lim, min_singular, morris, eta2, mw, s, m)
     return L, dens, lam
 
 
@@ -387,8 +416,11 @@ def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=
                          f"({nl.dim})")
     f = _ws.get(workspace, "geometry.f", nl.nnz)
     mw = _ws.get(workspace, "laplacian.w", nl.nnz if morris_weights else 0)
+    n = nl.n_query
     L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
-                                  float(min_singular), f, bool(morris_weights), mw)
+                                  float(min_singular), f, bool(morris_weights), mw,
+                                  min(n, 16 * numba.get_num_threads()),
+                                  int(np.max(np.diff(nl.ptr))) if n else 0)
     gw = KernelGradients(nl, float(h), int(kind), f)
     out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
     return out + (mw,) if morris_weights else out
