@@ -82,11 +82,9 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     """
     from .pressure_solvers import AMG_FILTER, AMG_FILTER_3D, AMG_FILTER_DENSE
     nraw = int(np.sum(np.diff(ptr)[rows])) + len(rows)
-    cols = _ws.get(workspace, "ppe.cols", nraw, np.int64)
+    cols = _ws.get(workspace, "ppe.cols", nraw, np.int32)
     vals = _ws.get(workspace, "ppe.vals", nraw)
     m = nraw if extras else 0
-    fcols = _ws.get(workspace, "ppe.fine_cols", m, np.int32)
-    fvals = _ws.get(workspace, "ppe.fine_vals", m)
     strong = _ws.get(workspace, "ppe.strong", m, np.bool_)
     ws = workspace if matrix_in_workspace else None
     indices = _ws.get(ws, "ppe.indices", nraw, np.int32)
@@ -95,8 +93,8 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     fdat = _ws.get(ws, "ppe.fine_data", m)
     out = _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
                         cols, vals, bool(extras), AMG_FILTER, AMG_FILTER_3D,
-                        AMG_FILTER_DENSE, ISLAND_STRENGTH, fcols, fvals, strong, indices, data,
-                        fidx, fdat, DEGENERATE_FRACTION)
+                        AMG_FILTER_DENSE, ISLAND_STRENGTH, strong, indices, data, fidx, fdat,
+                        DEGENERATE_FRACTION)
     indptr, b, fptr, dinv, diag, rowsum, deg = out
     indices = indices[:indptr[-1]]
     data = data[:indptr[-1]]
@@ -115,12 +113,97 @@ ISLAND_STRENGTH = 1e-3
 DEGENERATE_FRACTION = 1e-3
 
 
+@njit(cache=True, inline="always")
+def _find_column(cols, lo, hi, c):
+    """Position of column c in the sorted cols[lo:hi], or -1 (bisection)."""
+    end = hi
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cols[mid] < c:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < end and cols[lo] == c else -1
+
+
+@njit(cache=True, inline="always")
+def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, vals, s, e):
+    """Row u (particle i) of the PPE into the staging cols/vals[s:e], e - s = its pair count
+    + 1; returns (its entry count, b's ghost constant sum_g w_g c_g, position of the diagonal).
+
+    The real neighbours come in index order (the solver sorts the particles by the cells of
+    the search, neighbours.cell_sort_order), so their columns (unknown[] is increasing) go
+    straight into place, the diagonal slotted in where the columns pass u; a wall ghost's
+    column is its source's, which is a neighbour of i itself (the mirror image of a
+    particle on i's side of the wall is farther from i than the particle is), so it only
+    adds to an entry found by bisection.  Rows where either fails (particles moved across
+    cells since the sort, a ghost across a corner or a thin wall) take the general path,
+    an insertion sort with the duplicates merged (_sort_merge).  Sorting every row cost 45 %
+    of the 3D assembly."""
+    k = s
+    t = e                   # ghost entries fill the row's staging from its end
+    kd = -1
+    last = -1
+    in_order = True
+    diag = 0.0
+    const = 0.0
+    for p in range(ptr[i], ptr[i + 1]):
+        j = idx[p]
+        wp = w[p]
+        diag -= wp
+        if j >= n_real:
+            g = j - n_real
+            const += wp * ghost_c[g]
+            c = unknown[ghost_src[g]]
+            if c >= 0:
+                t -= 1
+                cols[t] = c
+                vals[t] = wp
+            continue
+        c = unknown[j]
+        if c >= 0:
+            if kd < 0 and c > u:
+                kd = k
+                cols[k] = u
+                k += 1
+            in_order = in_order and c > last
+            last = c
+            cols[k] = c
+            vals[k] = wp
+            k += 1
+    if kd < 0:
+        kd = k
+        cols[k] = u
+        k += 1
+    vals[kd] = diag
+    while in_order and t < e:
+        q = _find_column(cols, s, k, cols[t])
+        if q < 0:
+            break
+        vals[q] += vals[t]
+        t += 1
+    if in_order and t == e:
+        return k - s, const, kd
+    for a in range(t, e):       # general path: the ghost entries left, then sort and merge
+        cols[k] = cols[a]
+        vals[k] = vals[a]
+        k += 1
+    m = _sort_merge(cols[s:k], vals[s:k], k - s)
+    for a in range(s, s + m):
+        if cols[a] == u:
+            kd = a
+    return m, const, kd
+
+
 @njit(cache=True, parallel=True)
 def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source, cols, vals,
-                  extras, theta_sparse, theta_dense, dense_limit, island_rel, fcols, fvals,
-                  strong, indices, data, fidx, fdat, degenerate_fraction):
+                  extras, theta_sparse, theta_dense, dense_limit, island_rel, strong, indices,
+                  data, fidx, fdat, degenerate_fraction):
     """The assembly kernel; writes the matrix into indices / data and the fine level into
-    fidx / fdat (buffers of at least the raw entry count), returns the row pointers."""
+    fidx / fdat (buffers of at least the raw entry count), returns the row pointers.  Each
+    row is staged in cols / vals (_stage_row), copied to its place once the row lengths are
+    known, and its fine level is then compacted into the same staging, which it no longer
+    needs."""
     nu = rows.shape[0]
     raw_ptr = np.zeros(nu + 1, dtype=np.int64)
     for u in range(nu):
@@ -131,30 +214,10 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
     dval = np.zeros(nu)                  # the diagonal entry of each row, after the merge
     for u in prange(nu):
         i = rows[u]
-        k = raw_ptr[u]
-        diag = 0.0
-        const = 0.0
-        for p in range(ptr[i], ptr[i + 1]):
-            j = idx[p]
-            wp = w[p]
-            if j >= n_real:
-                g = j - n_real
-                const += wp * ghost_c[g]
-                j = ghost_src[g]
-            diag -= wp
-            if unknown[j] >= 0:
-                cols[k] = unknown[j]
-                vals[k] = wp
-                k += 1
-        cols[k] = u
-        vals[k] = diag
-        k += 1
-        s = raw_ptr[u]
-        c = _sort_merge(cols[s:k], vals[s:k], k - s)
+        c, const, kd = _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown,
+                                  cols, vals, raw_ptr[u], raw_ptr[u + 1])
         count[u + 1] = c
-        for a in range(s, s + c):
-            if cols[a] == u:
-                dval[u] = vals[a]
+        dval[u] = vals[kd]
         b[u] = source[i] - const
     # degenerate rows (see assemble_ppe): the row p_u = 0 (a diagonal entry of the median
     # size, b = 0), which is the Dirichlet condition without a second assembly; the other rows
@@ -204,24 +267,24 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
             if col == u or abs(val) > su * sd[col]:
                 if col == u:
                     dpos = m
-                fcols[m] = col
-                fvals[m] = val
+                cols[m] = col         # m <= s + a: the entries still to read lie beyond
+                vals[m] = val
                 m += 1
             else:
                 lump += val
         adiag[u] = du
         rowsum[u] = rs
         if dpos >= 0:
-            fvals[dpos] += lump
-            if fvals[dpos] != 0.0:
-                dinv[u] = 1.0 / fvals[dpos]
+            vals[dpos] += lump
+            if vals[dpos] != 0.0:
+                dinv[u] = 1.0 / vals[dpos]
         fcount[u + 1] = m - s
     fptr = np.cumsum(fcount)
     for u in prange(nu if extras else 0):
         s = raw_ptr[u]
         for a in range(fcount[u + 1]):
-            fidx[fptr[u] + a] = fcols[s + a]
-            fdat[fptr[u] + a] = fvals[s + a]
+            fidx[fptr[u] + a] = cols[s + a]
+            fdat[fptr[u] + a] = vals[s + a]
     return indptr, b, fptr, dinv, adiag, rowsum, deg
 
 
