@@ -377,14 +377,17 @@ def _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, dia
     entries of the AMG fine level (a third of the entries in 2D, a third to a quarter in 3D;
     their off-diagonals are those of A, so these edges are strong edges of A), then a parallel
     scan of all strong entries for the few that join two of those components, which a second
-    union-find over the components merges."""
+    union-find over the components merges.  The first pass takes each row's entries above
+    the diagonal only (j > u): for a symmetric matrix (morris) that is each edge once, and
+    any strong edge it leaves out (one kept below the diagonal only, full_inverse) the scan
+    finds (3D 100k dam break: 16 -> 10 ms per step)."""
     m = indptr.shape[0] - 1
     parent = np.arange(m)
     for u in range(m):
         lim = rel * diag[u]
         for k in range(fptr[u], fptr[u + 1]):
             j = fidx[k]
-            if j != u and abs(fdat[k]) > lim:
+            if j > u and abs(fdat[k]) > lim:
                 _union(parent, u, j)
     nfine, label = _labels(parent)
     if nfine == 1:
