@@ -563,6 +563,7 @@ class AMGHierarchy:
             return
         self.P0 = sp.csr_matrix(levels[0].P)
         self._P0_parts = _csr_parts(self.P0)
+        self._R0_parts = _csr_transpose(*self._P0_parts, self.P0.shape[1])   # R = P^T
         coarse_A = [sp.csr_matrix(levels[k].A) for k in range(1, len(levels))]
         Ps = [sp.csr_matrix(levels[k].P) for k in range(1, len(levels) - 1)]
         Rs = [sp.csr_matrix(levels[k].R) for k in range(1, len(levels) - 1)]
@@ -585,20 +586,42 @@ class AMGHierarchy:
                         np.zeros(tot), np.zeros(tot), np.zeros(tot),
                         np.zeros(int(sizes.max())), 0 if smoother == "gs" else 1)
 
-    def operator(self, A, P0=None):
+    def operator(self, A, transfer=None):
         """Preconditioner closure data for the current matrix ``A`` (same size as P0's rows);
-        ``P0``: the CSR parts (ptr, idx, data) of a mapped transfer (``mapped_P0``)."""
+        ``transfer``: the CSR parts ((ptr, idx, data) of P, of R) of a mapped transfer
+        (``mapped_transfer``)."""
         if self.P0 is None:
             return None
-        pp, pi, pd = self._P0_parts if P0 is None else P0
-        rp, ri, rd = _csr_transpose(pp, pi, pd, self.P0.shape[1])   # R = P^T
+        (pp, pi, pd), (rp, ri, rd) = ((self._P0_parts, self._R0_parts) if transfer is None
+                                      else transfer)
         return (pp, pi, pd, rp, ri, rd), self._coarse
 
-    def mapped_P0(self, old_of_new):
-        """CSR parts of P0 with its rows re-indexed to a new set of unknowns: row u of the
-        result is row ``old_of_new[u]`` of P0, or empty where ``old_of_new[u] < 0`` (unknowns
-        new since the build are left to the smoother)."""
-        return _csr_gather_rows(*self._P0_parts, np.ascontiguousarray(old_of_new, np.int64))
+    def mapped_transfer(self, old_of_new):
+        """CSR parts of P0 and R0 = P0^T re-indexed to a new set of unknowns: row u of P (column
+        u of R) is row (column) ``old_of_new[u]`` of P0 (R0), or empty where
+        ``old_of_new[u] < 0`` (unknowns new since the build are left to the smoother).  R keeps
+        R0's pattern, with the entries of unknowns gone since the build zeroed: a pass over its
+        entries, where transposing the mapped P cost 2.7 ms per 3D 100k step."""
+        sel = np.ascontiguousarray(old_of_new, np.int64)
+        return (_csr_gather_rows(*self._P0_parts, sel),
+                _csr_renumber_columns(*self._R0_parts, sel, self.n))
+
+
+@njit(cache=True, parallel=True)
+def _csr_renumber_columns(ptr, idx, dat, old_of_new, n_old):
+    """CSR parts with column ``old_of_new[u]`` renamed u; columns of no new unknown become
+    explicit zeros in column 0 (the pattern, hence ``ptr``, stays)."""
+    new_of_old = np.full(n_old, -1, dtype=np.int64)
+    for u in range(old_of_new.shape[0]):
+        if old_of_new[u] >= 0:
+            new_of_old[old_of_new[u]] = u
+    oidx = np.empty(idx.shape[0], dtype=idx.dtype)
+    odat = np.empty(idx.shape[0])
+    for k in prange(idx.shape[0]):
+        c = new_of_old[idx[k]]
+        oidx[k] = c if c >= 0 else 0
+        odat[k] = dat[k] if c >= 0 else 0.0
+    return ptr, oidx, odat
 
 
 @njit(cache=True, parallel=True)
@@ -649,7 +672,7 @@ def _csr_transpose(ptr, idx, dat, ncol):
 class _Operator:
     """What the numba Krylov loops need: the kind code and the packed data."""
 
-    def __init__(self, A, kind, hierarchy=None, P0=None, fine=None):
+    def __init__(self, A, kind, hierarchy=None, transfer=None, fine=None):
         self.A = A
         self.amat = _csr_parts(A)
         n = A.shape[0]
@@ -662,7 +685,7 @@ class _Operator:
         self.fine = (ptr, idx, dat, self.dinv, np.empty(n), np.empty(n))
         self.code = {"none": 0, "jacobi": 1, "amg": 2}[kind]
         self.lu = None
-        trans_coarse = hierarchy.operator(A, P0) if hierarchy is not None else None
+        trans_coarse = hierarchy.operator(A, transfer) if hierarchy is not None else None
         if self.code == 2 and trans_coarse is None:
             if hierarchy is not None and hierarchy.P0 is None:
                 self.lu = hierarchy._lu           # tiny system: exact solve as preconditioner
@@ -801,7 +824,7 @@ class LaggedPreconditioner:
                 self._age += 1
                 self.reused = True
                 if kind == "amg":
-                    return _Operator(A, "amg", self._H, self._H.mapped_P0(pos),
+                    return _Operator(A, "amg", self._H, self._H.mapped_transfer(pos),
                                      fine=filtered(A) if fine is None else fine)
                 return self._mapped_pyamg(A, pos, shared)
         if kind == "amg":
