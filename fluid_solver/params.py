@@ -101,12 +101,10 @@ class PressureSolverParams:
         "relative residual; the pressure error measured 0.01-1x this on dam-break systems, "
         "and 1e-8 cost about 40 % more iterations for no measurable gain", gt=0.0, lt=1.0))
     max_iterations: int = field(default=2000, metadata=_m("iteration cap", ge=1))
-    warm_start: str = field(default="extrapolated", metadata=_m(
-        "initial guess of the solve: extrapolated: p^n + (dt^n / dt^(n-1)) (p^n - p^(n-1)), "
-        "linear in time; previous: the last step's pressure.  The result differs within the "
-        "tolerance; extrapolated took 9 % (morris) / 15 % (full_inverse) fewer iterations over "
-        "the first 800 steps of the 12k-particle 2D dam break, and none more through a wall "
-        "impact", choices=("previous", "extrapolated")))
+    warm_start: str = field(default="previous", metadata=_m(
+        "initial guess of the solve: previous: the last step's pressure; extrapolated: "
+        "p^n + (dt^n / dt^(n-1)) (p^n - p^(n-1)), linear in time (fewer iterations; the "
+        "result differs within the tolerance)", choices=("previous", "extrapolated")))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -314,24 +314,19 @@ def test_coupled_runs_use_the_same_fluid_process(coupled, coupled_data):
     assert fluid.sum() == 3000 and solid.sum() > 0
     # member particles before contact: apart by at most the self-weight axial shortening
     # 2 x rho g L^2 / 2E = 4.3e-6 m of the rubber plate (dynamic peak of a suddenly applied
-    # weight).  Fluid particles: the member particles' difference reaches the fluid through
-    # PPE solves stopped at the 1e-6 residual, so the pressures may differ by ~1e-6 x 2 kPa,
-    # which moves particles by dt^2 dp / (rho dx) ~ 1e-10 m per step, 2e-8 m over the ~200
-    # steps before contact: bounds 5e-8 m (1e-5 dx), 1e-6 m/s, 1e-3 Pa (3e-7 rho g H), and
-    # for the number density, which follows the positions (d rho ~ rho dx_diff / dx),
-    # 1e-2 kg/m^3.  Measured with the extrapolated warm start (the default, whose initial
-    # guess 2 p^n - p^(n-1) carries a difference on with a factor up to 3): at most 6e-9 m,
-    # 6e-8 m/s, 2.8e-4 Pa, 3e-4 kg/m^3 (with the previous-pressure warm start, 1.1e-9 m)
+    # weight); fluid particles: 1e-8 m (2e-6 dx; measured 1.1e-9 m, the member particles'
+    # difference reaching the fluid through PPE solves stopped at the 1e-6 residual),
+    # 1e-6 m/s, 1e-3 Pa (3e-7 rho g H)
     sag = 1100.0 * 9.81 * 0.2 ** 2 / 1.0e8
     for k in before:
         fa_k, fo_k = fa[k][1], fo[k][1]
         np.testing.assert_array_equal(fa_k["kind"], fo_k["kind"])
         np.testing.assert_array_equal(fa_k["vol"][fluid], fo_k["vol"][fluid])
         assert np.abs(fa_k["x"][solid] - fo_k["x"][solid]).max() < sag
-        assert np.abs(fa_k["x"][fluid] - fo_k["x"][fluid]).max() < 5e-8, k
+        assert np.abs(fa_k["x"][fluid] - fo_k["x"][fluid]).max() < 1e-8, k
         assert np.abs(fa_k["v"][fluid] - fo_k["v"][fluid]).max() < 1e-6, k
         assert np.abs(fa_k["p"][fluid] - fo_k["p"][fluid]).max() < 1e-3, k
-        assert np.abs(fa_k["rho"][fluid] - fo_k["rho"][fluid]).max() < 1e-2, k
+        assert np.abs(fa_k["rho"][fluid] - fo_k["rho"][fluid]).max() < 1e-4, k
     last = fa[keys[-1]][1]["x"][fluid] - fo[keys[-1]][1]["x"][fluid]
     assert np.abs(last).max() > 1e-3                 # the fluid felt the plate's motion
 
