@@ -115,6 +115,21 @@ def _pass_args(nl, gw):
 
 
 @njit(cache=True, inline="always")
+def apply_weights_row(i, ptr, idx, w, f, out):
+    """out[i] = sum_p w[p] (f[idx[p]] - f[i]) over row i (laplacian.laplacian_apply), f and out
+    (n, m).  Called right after a pass has written row i's weights, it reads them and the row's
+    indices from the cache: the viscous term (eq 2) then costs no pass over the pairs of its
+    own (3D 100k dam break: 22 ms per step)."""
+    m = f.shape[1]
+    for c in range(m):
+        fi = f[i, c]
+        acc = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            acc += w[p] * (f[idx[p], c] - fi)
+        out[i, c] = acc
+
+
+@njit(cache=True, inline="always")
 def pair_distance(d):
     """|d| of a pair vector d (a 3-tuple from neighbours.pair_vector)."""
     return np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
@@ -317,7 +332,7 @@ def _sym_min_eigenvalue(m, dim):
 
 @njit(cache=True, inline="always")
 def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, limit2,
-                  min_singular, morris, eta2, mw, s, m):
+                  min_singular, morris, eta2, mw, s, m, fa, lap):
     """Row i of _pair_geometry.  Its x_ij and V_j are gathered first into the contiguous
     scratch s (4 x the row length): the kernel, moment and density sums then run over
     contiguous data, and LLVM vectorises them (as in laplacian._gather_row).  m: (dim, dim)
@@ -353,6 +368,8 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
             m22 += vf * d2 * d2
         if morris:      # laplacian._morris_row, the same arithmetic
             mw[p0 + k] = 2.0 * vf * r2 / (r2 + eta2)
+    if morris and lap.shape[0] > 0:
+        apply_weights_row(i, ptr, idx, mw, fa, lap)
     m[0, 0] = m00
     m[0, 1] = m[1, 0] = m01
     m[1, 1] = m11
@@ -367,7 +384,7 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, nblock,
-                   max_row):
+                   max_row, fa):
     """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
     lambda_min of the moment matrix in one pass over the pairs; with ``morris`` also the Morris
     Laplacian weights (into mw), which need nothing else (a pass of their own over the pairs
@@ -375,7 +392,8 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
     on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
     constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
     per pair measured 1.4x slower).  The rows run in ``nblock`` blocks, each with its own
-    scratch for the longest row ``max_row``."""
+    scratch for the longest row ``max_row``.  With ``morris`` and a field ``fa`` (n_total, m;
+    no rows: none), also its Morris Laplacian (apply_weights_row), returned last."""
     n = ptr.shape[0] - 1
     dim = x.shape[1]
     L = np.empty((n, dim, dim))
@@ -384,6 +402,7 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
     w0 = kernel_w(0.0, h, dim, kind)
     lim = 1.0 / (min_singular * min_singular)
     eta2 = (0.1 * h) ** 2       # laplacian.py's Morris eta = 0.1 h
+    lap = np.zeros((n if morris and fa.shape[0] > 0 else 0, fa.shape[1]))
     for blk in prange(nblock):
         s = np.empty((4, max_row))
         m = np.empty((dim, dim))
@@ -391,39 +410,47 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
             if dim == 2:
                 if kind == WENDLAND_C2:
                     _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens,
-                                  lam, lim, min_singular, morris, eta2, mw, s, m)
+                                  lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
                 else:
                     _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L,
-                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m)
+                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
             elif kind == WENDLAND_C2:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
-                              lim, min_singular, morris, eta2, mw, s, m)
+                              lim, min_singular, morris, eta2, mw, s, m, fa, lap)
             else:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens,
-                              lam, lim, min_singular, morris, eta2, mw, s, m)
-    return L, dens, lam
+                              lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
+    return L, dens, lam, lap
 
 
 def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=False,
-                  morris_weights=False, workspace=None):
+                  morris_weights=False, apply_to=None, workspace=None):
     """(gw, L, number density) = kernel_gradients, correction_matrices, number_density fused
     into one pass over the pairs; with ``return_eigenvalue`` also moment_min_eigenvalue, with
     ``morris_weights`` also the Morris Laplacian weights (laplacian.laplacian_weights with
-    model morris), last.  With a ``workspace`` the factors F of gw (and the weights) are views
-    of its buffers (valid until the next step)."""
+    model morris), and with ``apply_to`` (a field (n_total, m), with ``morris_weights``) also
+    their Laplacian of it (laplacian.laplacian_apply), last.  With a ``workspace`` the factors
+    F of gw (and the weights) are views of its buffers (valid until the next step)."""
     if int(dim) != nl.dim:
         raise ValueError(f"pair_geometry: dim {dim} does not match the neighbour list "
                          f"({nl.dim})")
     f = _ws.get(workspace, "geometry.f", nl.nnz)
     mw = _ws.get(workspace, "laplacian.w", nl.nnz if morris_weights else 0)
+    if apply_to is not None and not morris_weights:
+        raise ValueError("pair_geometry: apply_to needs morris_weights=True")
     n = nl.n_query
-    L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
-                                  float(min_singular), f, bool(morris_weights), mw,
-                                  min(n, 16 * numba.get_num_threads()),
-                                  int(np.max(np.diff(nl.ptr))) if n else 0)
+    fa = np.zeros((0, 1)) if apply_to is None else np.ascontiguousarray(apply_to, np.float64)
+    if fa.ndim != 2 or (apply_to is not None and fa.shape[0] != nl.x.shape[0]):
+        raise ValueError(f"pair_geometry: apply_to must have shape ({nl.x.shape[0]}, m)")
+    L, dens, lam, lap = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
+                                       float(min_singular), f, bool(morris_weights), mw,
+                                       min(n, 16 * numba.get_num_threads()),
+                                       int(np.max(np.diff(nl.ptr))) if n else 0, fa)
     gw = KernelGradients(nl, float(h), int(kind), f)
     out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
-    return out + (mw,) if morris_weights else out
+    if morris_weights:
+        out += (mw,)
+    return out + (lap,) if apply_to is not None else out
 
 
 @njit(cache=True, inline="always")

@@ -33,7 +33,7 @@ from numba import njit
 
 from . import monitors
 from .kernel import kernel_code, support_radius
-from .laplacian import LAPLACIAN_MODELS, laplacian_apply, laplacian_code, laplacian_weights
+from .laplacian import LAPLACIAN_MODELS, laplacian_code, laplacian_weights
 from .neighbours import build_neighbours, cell_sort_order
 from .operators import (divergence, free_surface, gradient, near_surface, pair_geometry,
                         reference_number_density)
@@ -340,19 +340,20 @@ class FluidSolver:
         # 2. operators
         vol_all = np.concatenate([self.vol, self.vol[ghosts.src]])
         morris = self.laplacian_model == LAPLACIAN_MODELS["morris"]
+        # (the velocities of the viscous term, step 3, whose Laplacian comes with the weights)
+        v_visc = self._ghost_vectors(self.v, ghosts, None, viscous=True)
         gw, L, nd, lam, *w_morris = pair_geometry(
             nl, vol_all, self.h, dim, self.kernel_kind, return_eigenvalue=True,
-            morris_weights=morris, workspace=self._ws)
+            morris_weights=morris, apply_to=v_visc if morris else None, workspace=self._ws)
         if P.free_surface:
             surface = free_surface(nd, reference=self.n_ref, threshold=P.surface_threshold,
                                    sparse_eigenvalue=lam, sparse_threshold=SPARSE_EIGENVALUE)
         else:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
-        w = w_morris[0] if morris else self._laplacian(nl, gw, vol_all, L, near)
+        w, lap_v = w_morris if morris else self._laplacian(nl, gw, vol_all, L, near, v_visc)
         # 3. viscous term (PMS step 1) and predictor (eq 2, PMS step 2)
-        visc = P.nu * laplacian_apply(nl, w, self._ghost_vectors(self.v, ghosts, None,
-                                                                 viscous=True))
+        visc = P.nu * lap_v
         v_star = self.v.copy()
         v_star[:nf] += dt * (visc[:nf] + g)
         # divergence of v*; solid particles enter with their imposed velocity plus the uniform
@@ -479,7 +480,7 @@ class FluidSolver:
             p += (dt / self._dt_prev) * (p - self._p_prev[rows])
         return p
 
-    def _laplacian(self, nl, gw, vol, L, near):
+    def _laplacian(self, nl, gw, vol, L, near, v_visc):
         """Laplacian pair weights of the chosen model.
 
         The consistent models (full_inverse, corrected) give rows with large negative weights in
@@ -488,14 +489,16 @@ class FluidSolver:
         (``near``), and rows whose negative weights exceed NEGATIVE_WEIGHT_LIMIT of the positive
         ones, use the Morris weights instead (positive, so the PPE stays an M-matrix there);
         interior rows keep the chosen model.  ``self.laplacian_fallback_rows`` counts the rows
-        switched this step.
+        switched this step.  Returns the weights and the Laplacian of ``v_visc`` (the viscous
+        term's velocities), computed in the same pass.
         """
         model = self.laplacian_model     # (morris: the weights come from pair_geometry)
-        w, heavy = laplacian_weights(nl, gw, vol, L, self.h, model, morris_rows=near,
-                                     negative_limit=NEGATIVE_WEIGHT_LIMIT, workspace=self._ws,
-                                     return_switched=True)
+        w, heavy, lap_v = laplacian_weights(nl, gw, vol, L, self.h, model, morris_rows=near,
+                                            negative_limit=NEGATIVE_WEIGHT_LIMIT,
+                                            workspace=self._ws, return_switched=True,
+                                            apply_to=v_visc)
         self.laplacian_fallback_rows = int(near.sum()) + heavy
-        return w
+        return w, lap_v
 
     def _choose_dt(self):
         P = self.params

@@ -416,6 +416,26 @@ def test_pair_geometry_morris_weights_equal_the_laplacian_pass(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_laplacian_applied_in_the_weights_pass_equals_laplacian_apply(dim):
+    """apply_to (the solver's viscous term): the Laplacian of a vector field computed row by
+    row as the weights are written -- in the geometry pass for morris, in laplacian_weights
+    for the other models, Morris rows mixed in -- equals laplacian_apply with those weights."""
+    c = Cloud(10 if dim == 2 else 6, dim, kind=WENDLAND_C2)
+    f = np.random.default_rng(3).standard_normal((len(c.vol), dim))
+    *_, w, lap = pair_geometry(c.nl, c.vol, c.h, dim, c.kind, morris_weights=True, apply_to=f)
+    np.testing.assert_allclose(lap, laplacian_apply(c.nl, w, f), rtol=0,
+                               atol=1e-13 * np.abs(lap).max())
+    mixed = np.arange(c.nl.n_query) % 4 == 0
+    for model in (FULL_INVERSE, LAPLACIAN_MODELS["corrected"]):
+        w, lap = laplacian_weights(c.nl, c.gw, c.vol, c.L, c.h, model, morris_rows=mixed,
+                                   apply_to=f)
+        np.testing.assert_allclose(lap, laplacian_apply(c.nl, w, f), rtol=0,
+                                   atol=1e-13 * np.abs(lap).max())
+    with pytest.raises(ValueError, match="apply_to needs morris_weights"):
+        pair_geometry(c.nl, c.vol, c.h, dim, c.kind, apply_to=f)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_operators_with_candidate_only_rows(dim):
     """Query particles first, 'ghost' rows (candidates only) after them, as the solver lays them
     out: fields of length n_total, results of length n_query, linear/quadratic exactness kept."""
