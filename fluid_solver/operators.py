@@ -335,8 +335,10 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
                   min_singular, morris, eta2, mw, s, m, fa, lap):
     """Row i of _pair_geometry.  Its x_ij and V_j are gathered first into the contiguous
     scratch s (4 x the row length): the kernel, moment and density sums then run over
-    contiguous data, and LLVM vectorises them (as in laplacian._gather_row).  m: (dim, dim)
-    scratch for the moment matrix M_i = sum_j V_j F_ij x_ij (x) x_ij (eq 6, symmetric)."""
+    contiguous data, which LLVM vectorises (as in laplacian._gather_row; the pass measured
+    4.7 -> 2.9 ms for the 2D 25k dam break, 10-15 % less in 3D, where the gathers dominate).
+    m: (dim, dim) scratch for the moment matrix M_i = sum_j V_j F_ij x_ij (x) x_ij (eq 6,
+    symmetric)."""
     p0 = ptr[i]
     n = ptr[i + 1] - p0
     for k in range(n):

@@ -55,6 +55,48 @@ def test_ppe_assembly_folds_ghosts_and_eliminates_dirichlet():
     assert np.allclose(A @ p[rows] - (b - source[rows]), lap[rows])
 
 
+def test_ppe_assembly_of_cell_sorted_particles_with_mirror_ghosts():
+    """The solver's layout, which the assembly's fast path relies on (ppe._stage_row): particles
+    sorted by the search's cells, so each row lists its real neighbours in index order, and
+    wall ghosts that mirror real particles across the wall x = 0, so each ghost's source is a
+    neighbour of the row (or the row itself).  Same dense reference as above; rows sorted and
+    merged, one entry per column."""
+    from fluid_solver.neighbours import cell_sort_order
+    rng = np.random.default_rng(3)
+    radius, lo, hi = 0.25, (-0.3, 0.0), (1.0, 1.0)
+    x = rng.random((150, 2)) * 0.9 + 0.05
+    x = x[cell_sort_order(x, radius, lo, hi, search_grid=True)]
+    src = np.flatnonzero(x[:, 0] < radius)
+    ghosts = x[src] * np.array([-1.0, 1.0])
+    n_real = len(x)
+    nl = build_neighbours(np.concatenate([x, ghosts]), n_real, radius, lower=lo, upper=hi)
+    for i in range(n_real):                       # the fast path's precondition
+        real = nl.idx[nl.ptr[i]:nl.ptr[i + 1]]
+        real = real[real < n_real]
+        assert np.all(np.diff(real) > 0)
+    w = rng.random(nl.nnz) + 0.1
+    c = rng.standard_normal(len(src))
+    dirichlet = rng.random(n_real) < 0.15
+    rows = np.flatnonzero(~dirichlet)
+    unknown = np.full(n_real, -1)
+    unknown[rows] = np.arange(len(rows))
+    source = rng.standard_normal(n_real)
+    indptr, indices, data, b = assemble_ppe(nl.ptr, nl.idx, w, n_real, src, c, unknown, rows,
+                                            source)
+    for u in range(len(rows)):
+        assert np.all(np.diff(indices[indptr[u]:indptr[u + 1]]) > 0)
+    A = np.zeros((len(rows), len(rows)))
+    for u in range(len(rows)):
+        for k in range(indptr[u], indptr[u + 1]):
+            A[u, indices[k]] += data[k]
+    p = rng.standard_normal(n_real)
+    p[dirichlet] = 0.0
+    p_all = np.concatenate([p, p[src] + c])
+    lap = np.array([sum(w[k] * (p_all[nl.idx[k]] - p[i]) for k in range(nl.ptr[i], nl.ptr[i + 1]))
+                    for i in range(n_real)])
+    assert np.allclose(A @ p[rows] - (b - source[rows]), lap[rows])
+
+
 def test_ppe_assembly_extras_equal_the_separate_passes():
     """assemble_ppe(..., extras=True): the AMG fine level equals pressure_solvers.filtered(A)
     and the island stats equal ppe._row_stats, both exactly."""
