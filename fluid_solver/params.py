@@ -103,8 +103,12 @@ class PressureSolverParams:
     max_iterations: int = field(default=2000, metadata=_m("iteration cap", ge=1))
     warm_start: str = field(default="previous", metadata=_m(
         "initial guess of the solve: previous: the last step's pressure; extrapolated: "
-        "p^n + (dt^n / dt^(n-1)) (p^n - p^(n-1)), linear in time (fewer iterations; the "
-        "result differs within the tolerance)", choices=("previous", "extrapolated")))
+        "p^n + (dt^n / dt^(n-1)) (p^n - p^(n-1)), linear in time (fewer iterations: 9 % "
+        "(morris) / 15 % (full_inverse) over the first 800 steps of the 12k-particle 2D dam "
+        "break; the result differs within the tolerance).  Not the default: in the coarse dam "
+        "break of test_dam_break_robust the splash speeds after t sqrt(2g/L) = 7 reached "
+        "6.1 m/s with it, 4.2 m/s without; they vary from 2 to 6 m/s with the solver's "
+        "round-off (tolerance 1e-6 to 1e-8 as well)", choices=("previous", "extrapolated")))
 
 
 @dataclass(frozen=True, kw_only=True)
