@@ -15,6 +15,13 @@ lambda_min < 0.4 only, it reached 6.9 m/s (full_inverse) and 1.02 m, above the f
 (morris): particles with a one-sided support (lambda_min ~ 0.5, a flat free surface) whose number
 density counted their mirror images kept PPE rows and took tens of kPa (see
 solver.SPARSE_EIGENVALUE; 4.2-4.5 m/s and 0.72 m now).
+
+Measured since: the largest speed after t* = 7 (splashes off the returning jet) depends on the
+solver's round-off.  Tolerance 1e-6, 1e-7, 1e-8 and both warm starts give the same first 7 t*
+units and late maxima from 3.3 to 6.1 m/s (full_inverse: 3.3-3.7 with the default warm
+start, 4.1-6.1 with 'extrapolated', which is why that is not the default; morris: 3.8-5.9).
+The bound catches a blow-up (15-32 m/s before the fix), but a change at round-off level can
+move the late maximum by 2 m/s: look at the splash before reading a failure as a regression.
 """
 import numpy as np
 import pytest
