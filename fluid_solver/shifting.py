@@ -23,6 +23,7 @@ and ``operators.near_surface``).  The caller corrects fields afterwards,
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -111,66 +112,102 @@ def _ops_shift(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surface, near, 
 
 @njit(cache=True, inline="always")
 def _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, wdx, cap,
-                         surface, near, A, uref, still, plain, dr, corr):
+                         surface, near, A, uref, still, plain, dr, corr, s):
     """_shift_row and the field correction of v, corr_i = <grad v>_i dr_i (eq 5 per
     component), from one pass over the pairs; dr_i = 0 where still[i], corr_i = 0 there and
-    where plain[i]."""
-    gc = np.zeros(dim)                      # grad C_i
-    acc = np.zeros((dim, dim))              # sum_j V_j (v_j - v_i)_c gw_ij,a
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    where plain[i].  The row's x_ij, V_j F_ij and v_j - v_i are gathered first into the
+    contiguous scratch s (7 x the row length); the kernel and the 12 (3D) sums then run over
+    contiguous data (as in operators._geometry_row)."""
+    p0 = ptr[i]
+    n = ptr[i + 1] - p0
+    vi0 = v[i, 0]
+    vi1 = v[i, 1]
+    vi2 = v[i, 2] if dim == 3 else 0.0
+    for k in range(n):
+        j = idx[p0 + k]
         d = pair_vector(x, box, i, j, dim)
-        vf = vol[j] * gf[p]
-        ratio = kernel_w(pair_distance(d), h, dim, kind) / wdx
+        s[0, k] = d[0]
+        s[1, k] = d[1]
+        s[2, k] = d[2]
+        s[3, k] = vol[j] * gf[p0 + k]
+        s[4, k] = v[j, 0] - vi0
+        s[5, k] = v[j, 1] - vi1
+        s[6, k] = v[j, 2] - vi2 if dim == 3 else 0.0
+    g0 = g1 = g2 = 0.0                              # grad C_i
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0   # sum V (v_j - v_i)_c gw_a
+    for k in range(n):
+        d0 = s[0, k]
+        d1 = s[1, k]
+        d2 = s[2, k]
+        vf = s[3, k]
+        ratio = kernel_w(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), h, dim, kind) / wdx
         c = vf * (1.0 + 0.2 * ratio ** 4)
-        for a in range(dim):
-            gc[a] += c * d[a]
-        for cc in range(dim):
-            dv = vf * (v[j, cc] - v[i, cc])
-            for a in range(dim):
-                acc[cc, a] += dv * d[a]
+        g0 += c * d0
+        g1 += c * d1
+        u0 = vf * s[4, k]
+        u1 = vf * s[5, k]
+        a00 += u0 * d0
+        a01 += u0 * d1
+        a10 += u1 * d0
+        a11 += u1 * d1
+        if dim == 3:
+            g2 += c * d2
+            u2 = vf * s[6, k]
+            a02 += u0 * d2
+            a12 += u1 * d2
+            a20 += u2 * d0
+            a21 += u2 * d1
+            a22 += u2 * d2
     if still[i]:
         for a in range(dim):
             dr[i, a] = 0.0
             corr[i, a] = 0.0
         return
+    gc = (g0, g1, g2)
     _shift_from_gradient(i, gc, v, dt, h, dim, cap, surface, near, L, A, uref, dr)
+    acc = ((a00, a01, a02), (a10, a11, a12), (a20, a21, a22))
     for cc in range(dim):               # corr_c = sum_a (L_i acc_c)_a dr_a
-        s = 0.0
+        t = 0.0
         if not plain[i]:
             for a in range(dim):
                 g = 0.0
                 for b in range(dim):
-                    g += L[i, a, b] * acc[cc, b]
-                s += g * dr[i, a]
-        corr[i, cc] = s
+                    g += L[i, a, b] * acc[cc][b]
+                t += g * dr[i, a]
+        corr[i, cc] = t
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _ops_shift_corrected(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surface, near, A,
-                         max_fraction, uref, still, plain):
-    """OPS displacement and velocity correction of every query particle."""
+                         max_fraction, uref, still, plain, nblock, max_row):
+    """OPS displacement and velocity correction of every query particle; the rows run in
+    ``nblock`` blocks, each with its own scratch for the longest row ``max_row`` (3D 100k dam
+    break: 43 -> 29 ms, 2D 25k: 2.3 -> 1.5 ms against a pass without the gather)."""
     n = ptr.shape[0] - 1
     dim = x.shape[1]
     dr = np.empty((n, dim))
     corr = np.empty((n, dim))
     wdx = kernel_w(dx, h, dim, kind)
     cap = max_fraction * dx
-    for i in prange(n):
-        if dim == 2:
-            if kind == WENDLAND_C2:
-                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2, WENDLAND_C2,
-                                     wdx, cap, surface, near, A, uref, still, plain, dr, corr)
+    for blk in prange(nblock):
+        s = np.empty((7, max_row))
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            if dim == 2:
+                if kind == WENDLAND_C2:
+                    _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
+                                         WENDLAND_C2, wdx, cap, surface, near, A, uref, still,
+                                         plain, dr, corr, s)
+                else:
+                    _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
+                                         QUINTIC_SPLINE, wdx, cap, surface, near, A, uref,
+                                         still, plain, dr, corr, s)
+            elif kind == WENDLAND_C2:
+                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, WENDLAND_C2,
+                                     wdx, cap, surface, near, A, uref, still, plain, dr, corr, s)
             else:
-                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
+                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3,
                                      QUINTIC_SPLINE, wdx, cap, surface, near, A, uref, still,
-                                     plain, dr, corr)
-        elif kind == WENDLAND_C2:
-            _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, WENDLAND_C2, wdx,
-                                 cap, surface, near, A, uref, still, plain, dr, corr)
-        else:
-            _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, QUINTIC_SPLINE,
-                                 wdx, cap, surface, near, A, uref, still, plain, dr, corr)
+                                     plain, dr, corr, s)
     return dr, corr
 
 
@@ -226,4 +263,6 @@ def ops_shift_corrected(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask
         raise ValueError(f"ops_shift_corrected: v must have shape ({len(vol)}, {dim})")
     return _ops_shift_corrected(*_check_kernel(nl, gw, h, dim, kind), vol, L, v, float(dt),
                                 float(dx), *masks[:2], float(A), float(max_fraction),
-                                -1.0 if speed is None else float(speed), *masks[2:])
+                                -1.0 if speed is None else float(speed), *masks[2:],
+                                min(n, 16 * numba.get_num_threads()),
+                                int(np.max(np.diff(nl.ptr))) if n else 0)
