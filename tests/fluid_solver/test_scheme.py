@@ -24,17 +24,10 @@ def _params(**kw):
 
 
 # ----------------------------------------------------------------------------- PPE assembly
-def test_ppe_assembly_folds_ghosts_and_eliminates_dirichlet():
-    """Dense reference: row i = sum_p w_p (p_j - p_i), ghost j -> p_src + c, Dirichlet p = 0."""
-    rng = np.random.default_rng(1)
-    n_real, n_ghost = 12, 5
-    x = rng.random((n_real + n_ghost, 2))
-    nl = build_neighbours(x, n_real, 0.6, lower=(0, 0), upper=(1, 1))
-    w = rng.random(nl.nnz) + 0.1
-    src = rng.integers(0, n_real, n_ghost)
-    c = rng.standard_normal(n_ghost)
-    dirichlet = np.zeros(n_real, bool)
-    dirichlet[[2, 7]] = True
+def _assemble_against_dense_reference(rng, nl, w, n_real, src, c, dirichlet):
+    """Assemble with the ghost map (src, c) and the Dirichlet mask; every row sorted and merged
+    (one entry per column), and A p_u - (b - source) equal to the Laplacian of a random
+    pressure p (p = 0 on the Dirichlet particles, p_ghost = p_src + c) summed pair by pair."""
     rows = np.flatnonzero(~dirichlet)
     unknown = np.full(n_real, -1)
     unknown[rows] = np.arange(len(rows))
@@ -46,7 +39,6 @@ def test_ppe_assembly_folds_ghosts_and_eliminates_dirichlet():
         for k in range(indptr[u], indptr[u + 1]):
             A[u, indices[k]] += data[k]
         assert np.all(np.diff(indices[indptr[u]:indptr[u + 1]]) > 0)   # sorted, merged
-    # reference: L p for a random pressure with the ghost map, compared with A p_u - (b - source)
     p = rng.standard_normal(n_real)
     p[dirichlet] = 0.0
     p_all = np.concatenate([p, p[src] + c])
@@ -55,12 +47,25 @@ def test_ppe_assembly_folds_ghosts_and_eliminates_dirichlet():
     assert np.allclose(A @ p[rows] - (b - source[rows]), lap[rows])
 
 
+def test_ppe_assembly_folds_ghosts_and_eliminates_dirichlet():
+    """Dense reference: row i = sum_p w_p (p_j - p_i), ghost j -> p_src + c, Dirichlet p = 0."""
+    rng = np.random.default_rng(1)
+    n_real, n_ghost = 12, 5
+    x = rng.random((n_real + n_ghost, 2))
+    nl = build_neighbours(x, n_real, 0.6, lower=(0, 0), upper=(1, 1))
+    w = rng.random(nl.nnz) + 0.1
+    src = rng.integers(0, n_real, n_ghost)
+    c = rng.standard_normal(n_ghost)
+    dirichlet = np.zeros(n_real, bool)
+    dirichlet[[2, 7]] = True
+    _assemble_against_dense_reference(rng, nl, w, n_real, src, c, dirichlet)
+
+
 def test_ppe_assembly_of_cell_sorted_particles_with_mirror_ghosts():
     """The solver's layout, which the assembly's fast path relies on (ppe._stage_row): particles
     sorted by the search's cells, so each row lists its real neighbours in index order, and
     wall ghosts that mirror real particles across the wall x = 0, so each ghost's source is a
-    neighbour of the row (or the row itself).  Same dense reference as above; rows sorted and
-    merged, one entry per column."""
+    neighbour of the row (or the row itself).  Same dense reference as above."""
     from fluid_solver.neighbours import cell_sort_order
     rng = np.random.default_rng(3)
     radius, lo, hi = 0.25, (-0.3, 0.0), (1.0, 1.0)
@@ -77,24 +82,7 @@ def test_ppe_assembly_of_cell_sorted_particles_with_mirror_ghosts():
     w = rng.random(nl.nnz) + 0.1
     c = rng.standard_normal(len(src))
     dirichlet = rng.random(n_real) < 0.15
-    rows = np.flatnonzero(~dirichlet)
-    unknown = np.full(n_real, -1)
-    unknown[rows] = np.arange(len(rows))
-    source = rng.standard_normal(n_real)
-    indptr, indices, data, b = assemble_ppe(nl.ptr, nl.idx, w, n_real, src, c, unknown, rows,
-                                            source)
-    for u in range(len(rows)):
-        assert np.all(np.diff(indices[indptr[u]:indptr[u + 1]]) > 0)
-    A = np.zeros((len(rows), len(rows)))
-    for u in range(len(rows)):
-        for k in range(indptr[u], indptr[u + 1]):
-            A[u, indices[k]] += data[k]
-    p = rng.standard_normal(n_real)
-    p[dirichlet] = 0.0
-    p_all = np.concatenate([p, p[src] + c])
-    lap = np.array([sum(w[k] * (p_all[nl.idx[k]] - p[i]) for k in range(nl.ptr[i], nl.ptr[i + 1]))
-                    for i in range(n_real)])
-    assert np.allclose(A @ p[rows] - (b - source[rows]), lap[rows])
+    _assemble_against_dense_reference(rng, nl, w, n_real, src, c, dirichlet)
 
 
 def test_ppe_assembly_extras_equal_the_separate_passes():
