@@ -563,7 +563,7 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
     fell, heavy, lap = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
                                           float(pivot_tol), mask, float(negative_limit), w,
                                           min(n, 16 * numba.get_num_threads()),
-                                          int(np.max(np.diff(nl.ptr))) if n else 0, fa)
+                                          nl.max_row, fa)
     out = (w,)
     if return_fallbacks:
         out += (int(fell),)

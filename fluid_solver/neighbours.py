@@ -29,6 +29,7 @@ halves the build time in 3D (better locality of the query rows).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit, prange, types
@@ -62,6 +63,12 @@ class NeighbourList:
     @property
     def nnz(self) -> int:
         return self.idx.shape[0]
+
+    @cached_property
+    def max_row(self) -> int:
+        """The longest row (the per-thread scratch of the gathering pair passes), computed
+        once per list."""
+        return int(np.max(np.diff(self.ptr))) if self.n_query else 0
 
     @property
     def dim(self) -> int:

@@ -447,7 +447,7 @@ def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=
     L, dens, lam, lap = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
                                        float(min_singular), f, bool(morris_weights), mw,
                                        min(n, 16 * numba.get_num_threads()),
-                                       int(np.max(np.diff(nl.ptr))) if n else 0, fa)
+                                       nl.max_row, fa)
     gw = KernelGradients(nl, float(h), int(kind), f)
     out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
     if morris_weights:

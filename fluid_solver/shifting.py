@@ -265,4 +265,4 @@ def ops_shift_corrected(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask
                                 float(dx), *masks[:2], float(A), float(max_fraction),
                                 -1.0 if speed is None else float(speed), *masks[2:],
                                 min(n, 16 * numba.get_num_threads()),
-                                int(np.max(np.diff(nl.ptr))) if n else 0)
+                                nl.max_row)
