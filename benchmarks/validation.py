@@ -149,7 +149,8 @@ def print_share_table(rows=None):
     if not rows:
         return
     print("\nCoupling share of the step time (ms per step; share = (exchange + mapping + "
-          "volume correction) / step)")
+          "volume correction) / step, of the critical process: exchange is its control and "
+          "data time, summary.json coupling.processes has both)")
     print(f"{'run':<52} {'steps':>5} {'step':>8} {'fluid':>8} {'struct':>7} {'exch':>6} "
           f"{'map':>6} {'volcor':>6} {'share':>6} {'rt/st':>5}")
     for label, c in rows:

@@ -99,11 +99,11 @@ class Coordinator:
         self.reports: dict = {}
         self.step = 0
         self.last_progress = 0.0
-        # where the step time goes (summary["coupling"]): wall of the time loop's phases,
-        # the participants' own phase walls and their breakdown ("timing" in the replies)
-        self.loop_seconds = 0.0
-        self.participant_seconds = 0.0
-        self.timing = defaultdict(float)
+        # where the step time goes (summary["coupling"]): the wall window of the measured
+        # steps, each participant's phase walls and their breakdown ("timing" in the replies)
+        self.window: list[float] | None = None   # [first request sent, last step done]
+        self.output_seconds = 0.0
+        self.busy = defaultdict(lambda: defaultdict(float))   # process -> part -> seconds
         self.round_trips = 0
         self.round_trip_time = defaultdict(float)  # phase wall less the participant's work
         self.latency = defaultdict(float)
@@ -183,7 +183,9 @@ class Coordinator:
         if rep.body.get("report"):
             self.reports[job.phase] = rep.body["report"]
         if job.step > 1 or self.scene.n_steps == 1:  # step 1 carries one-time costs (JIT)
-            self._account(rep.body)
+            if self.window is None:
+                self.window = [job.w0, w1]
+            self._account(job.proc, rep.body)
             self.round_trip_time[job.phase] += (w1 - job.w0) - rep.body.get("wall", 0.0)
             if "t_start" in rep.body:  # same host: request and reply latency apart
                 self.latency["request"] += rep.body["t_start"] - job.w0
@@ -213,7 +215,6 @@ class Coordinator:
         def names(proc, which):
             return due[which][proc] if which is not None else []
 
-        s0 = time.perf_counter()
         if self.parts == COUPLED:
             (fproc, fphase, fwhich), (sproc, sphase, swhich) = plan[:2]
             job_f = self.ahead
@@ -234,15 +235,18 @@ class Coordinator:
             rest = plan
         for proc, phase, which in rest:
             self._collect(self._dispatch(proc, phase, step, names(proc, which)), which, values)
-        if step > 1 or self.scene.n_steps == 1:
-            self.loop_seconds += time.perf_counter() - s0
         self.flush_monitors()  # the previous step's row is complete now
         self.motion_pending = self.parts == COUPLED and not apply_now
         self.open_row = (step, t, values[0])
         if not self.motion_pending:
             self.flush_monitors()
         if apply_now:
+            w0 = time.perf_counter()
             self.write_output(step, t)
+            if self.window is not None:
+                self.output_seconds += time.perf_counter() - w0
+        if self.window is not None:
+            self.window[1] = time.perf_counter()
         self.step = step
 
     def flush_monitors(self):
@@ -253,39 +257,67 @@ class Coordinator:
             if values:
                 self.out.write_monitors(step, t, values)
 
-    def _account(self, body):
+    def _account(self, proc, body):
         self.round_trips += 1
-        self.participant_seconds += body.get("wall", 0.0)
+        part = self.busy[proc]
+        part["busy"] += body.get("wall", 0.0)
         for k, v in body.get("timing", {}).items():
-            self.timing[k] += v
+            part[k] += v
 
     def coupling_summary(self) -> dict:
-        """Share of the step time spent in the coupling (issue 5): exchange, mapping, volume
-        correction.  ``exchange`` is everything of the time loop that is not a participant
-        computing: control round trips (request, reply, encode/decode, scheduling), the
-        coordinator's own bookkeeping between phases, plus the participants' time in
-        publish/receive of the data messages.  ``other`` is participant time outside the
-        measured parts (monitors, reports).  Step 1 is left out (one-time costs: numba
-        functions loaded or compiled, first neighbour lists)."""
-        tm = self.timing
-        loop = self.loop_seconds
-        exchange = loop - self.participant_seconds + tm.get("exchange", 0.0)
-        parts = {k: tm.get(k, 0.0) for k in ("mapping", "volume_correction", "fluid_step",
-                                              "structure_step")}
-        other = self.participant_seconds - sum(tm.values())
-        coupling = exchange + parts["mapping"] + parts["volume_correction"]
+        """Where the step time goes (issue 5), over the steps after step 1 (which carries
+        one-time costs: numba functions loaded or compiled, first neighbour lists).
+
+        ``step_seconds`` is the wall from the first measured request to the end of the last
+        step.  Each process is, at any moment of it, either in a phase (``busy``: its solver
+        step, the mapping and volume correction, and ``exchange``, the publish and receive of
+        the data messages, which includes waiting for the partner's data), writing output,
+        or ``idle``: waiting for the coordinator's next request.  The requests overlap
+        (run_step), so the two processes' busy times overlap too and cannot be added up.
+
+        The coupling's cost is read off the critical process, the one busiest in its phases
+        (the fluid, in practice): without any coupling cost that process would only compute.
+        So ``share`` = (control + data + mapping + volume correction) / step, all of the
+        critical process, where control is its idle time (control round trips, scheduling,
+        the coordinator's bookkeeping) and data its exchange time.  ``processes`` gives every
+        process's own breakdown."""
+        step = self.window[1] - self.window[0] if self.window is not None else 0.0
+        procs = {}
+        for p, part in self.busy.items():
+            solver = part.get("fluid_step", 0.0) + part.get("structure_step", 0.0)
+            named = (solver + part.get("exchange", 0.0) + part.get("mapping", 0.0)
+                     + part.get("volume_correction", 0.0))
+            procs[p] = {"busy_seconds": part["busy"],
+                        "idle_seconds": step - self.output_seconds - part["busy"],
+                        "solver_seconds": solver,
+                        "exchange_seconds": part.get("exchange", 0.0),
+                        "mapping_seconds": part.get("mapping", 0.0),
+                        "volume_correction_seconds": part.get("volume_correction", 0.0),
+                        "other_seconds": part["busy"] - named}
+        crit = max(procs, key=lambda p: procs[p]["busy_seconds"]) if procs else None
+        c = procs.get(crit, dict.fromkeys(("idle_seconds", "exchange_seconds", "mapping_seconds",
+                                           "volume_correction_seconds", "other_seconds"), 0.0))
+        coupling = (c["idle_seconds"] + c["exchange_seconds"] + c["mapping_seconds"]
+                    + c["volume_correction_seconds"])
         counted = self.step - 1 if self.step > 1 else self.step
-        return {"steps_measured": counted, "step_seconds": loop, "exchange_seconds": exchange,
-                "control_seconds": loop - self.participant_seconds,
-                "data_seconds": tm.get("exchange", 0.0),
-                "mapping_seconds": parts["mapping"],
-                "volume_correction_seconds": parts["volume_correction"],
-                "fluid_step_seconds": parts["fluid_step"],
-                "structure_step_seconds": parts["structure_step"], "other_seconds": other,
+        total = {k: sum(q.get(k, 0.0) for q in self.busy.values())
+                 for k in ("fluid_step", "structure_step")}
+        return {"steps_measured": counted, "step_seconds": step,
+                "critical_process": crit,
+                "exchange_seconds": c["idle_seconds"] + c["exchange_seconds"],
+                "control_seconds": c["idle_seconds"],
+                "data_seconds": c["exchange_seconds"],
+                "mapping_seconds": c["mapping_seconds"],
+                "volume_correction_seconds": c["volume_correction_seconds"],
+                "fluid_step_seconds": total["fluid_step"],
+                "structure_step_seconds": total["structure_step"],
+                "other_seconds": c["other_seconds"],
+                "output_seconds": self.output_seconds,
+                "processes": procs,
                 "control_round_trips": self.round_trips,
                 "round_trip_seconds": dict(self.round_trip_time),
                 "latency_seconds": dict(self.latency),  # meaningful on one host only
-                "share": coupling / loop if loop > 0 else 0.0}
+                "share": coupling / step if step > 0 else 0.0}
 
     def progress(self, force=False):
         now = time.perf_counter()

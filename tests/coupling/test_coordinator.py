@@ -3,6 +3,7 @@ import json
 
 import h5py
 import numpy as np
+import pytest
 
 from coupling.coordinator import phase_plan
 
@@ -70,6 +71,18 @@ def test_phase_order_is_enforced_and_traced(run_toys):
     assert c["steps_measured"] == n_steps - 1  # step 1 (one-time costs) is not measured
     assert c["control_round_trips"] == sum(1 for row in want if row[0] > 1)
     assert 0.0 < c["share"] <= 1.0 and c["exchange_seconds"] > 0.0
+    # the overlapped processes' walls are not added up: each one's idle time is what is left
+    # of the window besides its phases and the output (it was the sum of both, < 0 here)
+    assert set(c["processes"]) == {"fluid", "structure"}
+    for q in c["processes"].values():
+        assert 0.0 < q["busy_seconds"] and q["idle_seconds"] >= 0.0
+        assert q["busy_seconds"] + q["idle_seconds"] + c["output_seconds"] == pytest.approx(
+            c["step_seconds"])
+    crit = c["processes"][c["critical_process"]]
+    assert crit["busy_seconds"] == max(q["busy_seconds"] for q in c["processes"].values())
+    assert c["control_seconds"] == crit["idle_seconds"] >= 0.0
+    assert c["share"] == pytest.approx((c["exchange_seconds"] + c["mapping_seconds"]
+                                        + c["volume_correction_seconds"]) / c["step_seconds"])
     assert set(s["process_seconds"]) == {"fluid", "structure"}
     assert "tip" in s["monitors"] and "ke" in s["monitors"]
 
