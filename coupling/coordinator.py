@@ -275,8 +275,8 @@ class Coordinator:
         or ``idle``: waiting for the coordinator's next request.  The requests overlap
         (run_step), so the two processes' busy times overlap too and cannot be added up.
 
-        The coupling's cost is read off the critical process, the one busiest in its phases
-        (the fluid, in practice): without any coupling cost that process would only compute.
+        The coupling's cost is read off the critical process, the one with the most work of
+        its own, busy less exchange (the fluid, in practice): without any coupling cost that process would only compute.
         So ``share`` = (control + data + mapping + volume correction) / step, all of the
         critical process, where control is its idle time (control round trips, scheduling,
         the coordinator's bookkeeping) and data its exchange time.  ``processes`` gives every
@@ -294,7 +294,10 @@ class Coordinator:
                         "mapping_seconds": part.get("mapping", 0.0),
                         "volume_correction_seconds": part.get("volume_correction", 0.0),
                         "other_seconds": part["busy"] - named}
-        crit = max(procs, key=lambda p: procs[p]["busy_seconds"]) if procs else None
+        # the process with the most work of its own (busy includes waiting for the partner's
+        # data: the structure's step 6 waits inside its phase for the fluid's loads)
+        crit = max(procs, key=lambda p: procs[p]["busy_seconds"] - procs[p]["exchange_seconds"],
+                   default=None)
         c = procs.get(crit, dict.fromkeys(("idle_seconds", "exchange_seconds", "mapping_seconds",
                                            "volume_correction_seconds", "other_seconds"), 0.0))
         coupling = (c["idle_seconds"] + c["exchange_seconds"] + c["mapping_seconds"]

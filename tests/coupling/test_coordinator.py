@@ -79,7 +79,8 @@ def test_phase_order_is_enforced_and_traced(run_toys):
         assert q["busy_seconds"] + q["idle_seconds"] + c["output_seconds"] == pytest.approx(
             c["step_seconds"])
     crit = c["processes"][c["critical_process"]]
-    assert crit["busy_seconds"] == max(q["busy_seconds"] for q in c["processes"].values())
+    assert crit["busy_seconds"] - crit["exchange_seconds"] == max(
+        q["busy_seconds"] - q["exchange_seconds"] for q in c["processes"].values())
     assert c["control_seconds"] == crit["idle_seconds"] >= 0.0
     assert c["share"] == pytest.approx((c["exchange_seconds"] + c["mapping_seconds"]
                                         + c["volume_correction_seconds"]) / c["step_seconds"])
