@@ -19,9 +19,14 @@ solver.SPARSE_EIGENVALUE; 4.2-4.5 m/s and 0.72 m now).
 Measured since: the largest speed after t* = 7 (splashes off the returning jet) depends on the
 solver's round-off.  Tolerance 1e-6, 1e-7, 1e-8 and both warm starts give the same first 7 t*
 units and late maxima from 3.3 to 6.1 m/s (full_inverse: 3.3-3.7 with the default warm
-start, 4.1-6.1 with 'extrapolated', which is why that is not the default; morris: 3.8-5.9).
-The bound catches a blow-up (15-32 m/s before the fix), but a change at round-off level can
-move the late maximum by 2 m/s: look at the splash before reading a failure as a regression.
+start, 4.1-6.1 with 'extrapolated'; morris: 3.8-5.9); with one bound over the whole run and
+the 'extrapolated' warm start the test passed in the full suite and failed standalone.  The fast
+particles are floor particles that the plunging return wave's impact pressure (10-20 kPa)
+accelerates along the floor, a chaotic event at 120 particles.  So the first 7 t* units
+(impact and run-up, reproducible: 4.2-4.3 m/s at the impact) keep the bound above, and the
+splash phase gets a blow-up bound, 3 sqrt(2 g H0) = 7.3 m/s: 1.2 x the largest measured
+splash, half the slowest blow-up.  A particle at a wall that wrongly keeps a PPE row (the
+6.9 m/s defect above) is caught by test_one_sided_particle_at_a_wall_is_free_surface.
 """
 import numpy as np
 import pytest
@@ -44,11 +49,13 @@ def test_coarse_dam_break_survives_the_wall_impact(model):
     s = FluidSolver(params=params, dimension=2, gravity=(0.0, -G), dt=1e-3)
     tref = np.sqrt(2 * G / L)
     m0 = s.monitor("mass")
-    vmax = 0.0
+    vmax = {"impact": 0.0, "splash": 0.0}
     while s.time * tref < 12.0:
         s.advance()
-        vmax = max(vmax, float(np.sqrt(np.max(np.sum(s.v ** 2, axis=1)))))
-    assert vmax < 1.25 * 2.0 * np.sqrt(2.0 * G * H), vmax
+        phase = "impact" if s.time * tref <= 7.0 else "splash"
+        vmax[phase] = max(vmax[phase], float(np.sqrt(np.max(np.sum(s.v ** 2, axis=1)))))
+    assert vmax["impact"] < 1.25 * 2.0 * np.sqrt(2.0 * G * H), vmax
+    assert vmax["splash"] < 3.0 * np.sqrt(2.0 * G * H), vmax
     assert s.monitor("particles_outside") == 0
     assert s.monitor("mass") == m0
     x = s.x[:s.n_fluid]
