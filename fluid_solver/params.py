@@ -89,8 +89,10 @@ class ShiftingParams:
 class PressureSolverParams:
     """Linear solver for the pressure Poisson equation (eq 4); see fluid_solver.pressure_solvers."""
     method: str = field(default="auto", metadata=_m(
-        "Krylov method; auto: cg for laplacian = 'morris' (symmetric matrix; bicgstab with "
-        "preconditioner = 'ilu'), else bicgstab",
+        "Krylov method; auto: cg for laplacian = 'morris' (symmetric matrix; not with "
+        "preconditioner = 'ilu'), else gmres (restarted, 30) with the numba preconditioners "
+        "(amg, jacobi, none: 4 V-cycles per 3D solve where bicgstab took 2.8 iterations of 2) "
+        "and bicgstab with ilu or pyamg",
         choices=("auto", "bicgstab", "gmres", "cg")))
     preconditioner: str = field(default="auto", metadata=_m(
         "preconditioner; auto: ilu below 2000 unknowns (amg for cg), else amg (Ruge-Stuben hierarchy from "

@@ -12,16 +12,18 @@ Measured on 25k (2D) and 94k (3D) dam-break systems (/tmp/ppe_study/REPORT.md), 
   block, Jacobi across blocks; particles are cell-sorted, so blocks are spatially compact), a
   dense inverse on the coarsest level.  The cycle is symmetric (R = P^T, backward = adjoint of
   forward), so it preconditions CG on the symmetric Morris matrix.
-* the Krylov loops (CG, BiCGSTAB) are numba loops with fused vector updates: scipy's loops cost
-  Python overhead and a BLAS call per vector operation, which on 2 shared cores was a large part
-  of a 25k-unknown solve.
+* the Krylov loops (CG, BiCGSTAB, GMRES) are numba loops with fused vector updates: scipy's
+  loops cost Python overhead and a BLAS call per vector operation, which on 2 shared cores was
+  a large part of a 25k-unknown solve.  ``auto_method`` picks CG for the symmetric Morris
+  matrix, else restarted GMRES (fewer V-cycles than BiCGSTAB in 3D, and no breakdown).
 * the hierarchy is reused over steps by ``LaggedPreconditioner``: the fine level always smooths
   with the *current* matrix, only the transfer P (rows mapped through particle ids) and the
   coarse operators are lagged.
 
 Other choices: ``pyamg`` (the former path: pyamg's own V-cycle through scipy's Krylov loops),
 ``ilu`` (scipy spilu, through scipy's Krylov loops; ``auto`` uses it below ``AUTO_AMG_SIZE``
-unknowns), ``jacobi`` and ``none`` (numba loops).  ``gmres`` always runs through scipy.
+unknowns), ``jacobi`` and ``none`` (numba loops).  With ILU and pyamg every method runs
+through scipy.
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit, prange
 
+from . import workspace as _ws
 from .kernel import FASTMATH
 
 
@@ -513,6 +516,136 @@ def _bicgstab(amat, fine, trans, coarse, kind, b, x, tol_abs, maxit, nblock):
             return it, 2, np.inf
 
 
+#: restart length of GMRES(m): PETSc's default (scipy's is 20); the dam-break solves converge in
+#: 4-8 iterations, so the basis of m + 1 vectors (and m preconditioned ones) is rarely filled
+GMRES_RESTART = 30
+
+
+@njit(cache=True, parallel=True)
+def _basis_dots(V, k, w, h, nchunk):
+    """h[a] = V[a] . w for a < k, one pass over w (chunked partial sums: prange reduces only
+    scalars)."""
+    n = w.shape[0]
+    part = np.zeros((nchunk, k))
+    for c in prange(nchunk):
+        lo = c * n // nchunk
+        hi = (c + 1) * n // nchunk
+        for a in range(k):
+            s = 0.0
+            for i in range(lo, hi):
+                s += V[a, i] * w[i]
+            part[c, a] = s
+    for a in range(k):
+        t = 0.0
+        for c in range(nchunk):
+            t += part[c, a]
+        h[a] = t
+
+
+@njit(cache=True, parallel=True)
+def _basis_subtract(V, k, h, w):
+    """w -= sum_{a<k} h[a] V[a]; returns w . w."""
+    s2 = 0.0
+    for i in prange(w.shape[0]):
+        t = w[i]
+        for a in range(k):
+            t -= h[a] * V[a, i]
+        w[i] = t
+        s2 += t * t
+    return s2
+
+
+@njit(cache=True, parallel=True)
+def _basis_combine(x, Z, y, k):
+    """x += sum_{a<k} y[a] Z[a]."""
+    for i in prange(x.shape[0]):
+        t = 0.0
+        for a in range(k):
+            t += y[a] * Z[a, i]
+        x[i] += t
+
+
+@njit(cache=True, parallel=True)
+def _scaled_copy(r, alpha, v):
+    """v = alpha r"""
+    for i in prange(r.shape[0]):
+        v[i] = alpha * r[i]
+
+
+@njit(cache=True)
+def _gmres(amat, fine, trans, coarse, kind, b, x, tol_abs, maxit, nblock, V, Z):
+    """Right-preconditioned restarted GMRES(m) (Saad 2003, algorithm 9.5, with the
+    preconditioned vectors z_k = M v_k kept as in FGMRES, so that x needs no extra
+    preconditioner application); arguments and result like ``_pcg``, V ((m + 1) x n) and Z
+    (m x n) are the caller's basis storage.  Each iteration costs one V-cycle and one matrix
+    product, half a BiCGSTAB iteration.  The basis is orthogonalised by classical Gram-Schmidt
+    twice (CGS2: as accurate as modified Gram-Schmidt, with 4 passes per iteration instead of
+    2k).  With right preconditioning the least-squares residual |g_k| is the residual of A x
+    itself; convergence is still confirmed on the true residual, and a cycle that misses it
+    restarts from there."""
+    ptr, idx, dat = amat
+    m = Z.shape[0]
+    H = np.zeros((m + 1, m))
+    g = np.zeros(m + 1)
+    cs = np.zeros(m)
+    sn = np.zeros(m)
+    h = np.zeros(m + 1)
+    h2 = np.zeros(m + 1)
+    y = np.zeros(m)
+    r = V[0]
+    it = 0
+    while True:
+        _residual(ptr, idx, dat, x, b, r)
+        beta = np.sqrt(_dot(r, r))
+        if not np.isfinite(beta):
+            return it, 2, np.inf
+        if beta <= tol_abs:
+            return it, 0, beta
+        if it >= maxit:
+            return it, 1, beta
+        _scaled_copy(r, 1.0 / beta, r)
+        g[:] = 0.0
+        g[0] = beta
+        k = 0
+        while k < m and it < maxit:
+            _precondition(kind, fine, trans, coarse, V[k], Z[k], nblock)
+            w = V[k + 1]
+            _spmv(ptr, idx, dat, Z[k], w)
+            _basis_dots(V, k + 1, w, h, nblock)
+            _basis_subtract(V, k + 1, h, w)
+            _basis_dots(V, k + 1, w, h2, nblock)
+            hn = np.sqrt(_basis_subtract(V, k + 1, h2, w))
+            for a in range(k + 1):
+                H[a, k] = h[a] + h2[a]
+            H[k + 1, k] = hn
+            for a in range(k):          # the rotations so far, then this column's own
+                t = cs[a] * H[a, k] + sn[a] * H[a + 1, k]
+                H[a + 1, k] = -sn[a] * H[a, k] + cs[a] * H[a + 1, k]
+                H[a, k] = t
+            d = np.hypot(H[k, k], hn)
+            it += 1
+            if not (np.isfinite(d) and d > 0.0):
+                return it, 2, np.inf
+            cs[k] = H[k, k] / d
+            sn[k] = hn / d
+            H[k, k] = d
+            H[k + 1, k] = 0.0
+            g[k + 1] = -sn[k] * g[k]
+            g[k] = cs[k] * g[k]
+            k += 1
+            if abs(g[k]) <= tol_abs or hn == 0.0:   # converged, or the exact solution
+                break
+            _scaled_copy(w, 1.0 / hn, w)
+        for a in range(k - 1, -1, -1):    # H[:k, :k] y = g[:k], upper triangular
+            t = g[a]
+            for c in range(a + 1, k):
+                t -= H[a, c] * y[c]
+            y[a] = t / H[a, a]
+        _basis_combine(x, Z, y, k)
+        if not np.all(np.isfinite(x)):
+            return it, 2, np.inf
+
+
 # ----------------------------------------------------------------------------- AMG hierarchy
 def _csr_parts(M):
     if not isinstance(M, sp.csr_matrix):
@@ -753,6 +886,19 @@ def _resolve(kind, n, method=None):
     return kind
 
 
+def auto_method(preconditioner, n, symmetric):
+    """The Krylov method of ``method = 'auto'`` for n unknowns: CG on a symmetric matrix
+    (Morris) with a symmetric preconditioner (not ILU); else GMRES where the preconditioner
+    is a numba one (amg, jacobi, none), BiCGSTAB through scipy (ilu, pyamg).  Measured on the
+    dam-break systems with the lagged AMG (/tmp/s8/gm.py, the same warm start and
+    tolerance): GMRES took 4 V-cycles per 3D 100k solve where BiCGSTAB took 2.8 iterations
+    of two each, and 8 per 2D 25k full_inverse solve against 5.0 iterations."""
+    kind = _resolve(preconditioner, n, "cg" if symmetric else None)
+    if symmetric and kind != "ilu":
+        return "cg"
+    return "gmres" if kind in ("amg", "jacobi", "none") else "bicgstab"
+
+
 def make_preconditioner(A, kind, method=None):
     """A preconditioner for ``A``: an ``_Operator`` (numba paths: amg, jacobi, none), or a scipy
     LinearOperator (ilu, pyamg); ``method``: the Krylov method it is for (see ``_resolve``)."""
@@ -860,8 +1006,9 @@ class LaggedPreconditioner:
             return z
         return spla.LinearOperator((n, n), matvec=apply, dtype=float)
 
-    def report(self, iterations: int, ok: bool = True):
-        """Feed back the iteration count of the solve just done."""
+    def report(self, iterations: float, ok: bool = True):
+        """Feed back the iteration count of the solve just done, in CG / BiCGSTAB iterations
+        (``solve_ppe`` counts a GMRES iteration, one V-cycle and one product, as half)."""
         if self._H is None:
             return
         if not ok:
@@ -882,7 +1029,8 @@ class LaggedPreconditioner:
 # ----------------------------------------------------------------------------- the solve
 def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance,
               max_iterations, lagged: LaggedPreconditioner | None = None, rows=None,
-              n_particles: int = 0, sorted_indices: bool = False, fine=None) -> PPESolution:
+              n_particles: int = 0, sorted_indices: bool = False, fine=None,
+              workspace=None) -> PPESolution:
     """Solve A p = b; raises PressureSolveError with the residual when not converged.
 
     With ``lagged`` (and ``rows``, the particle ids of the unknowns) the preconditioner comes
@@ -890,7 +1038,8 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     ``sorted_indices``: the caller guarantees sorted, duplicate-free columns in every row (as
     ppe.assemble_ppe writes them), so scipy's check, a pass over the matrix (30 ms per step
     in the 3D 100k benchmark), is skipped.  ``fine``: ``filtered(A)``, where the caller has it
-    (``ppe.assemble_ppe(..., extras=True)``), for the lagged AMG's fine level."""
+    (``ppe.assemble_ppe(..., extras=True)``), for the lagged AMG's fine level.  ``workspace``:
+    scratch kept from solve to solve (GMRES's basis; see ``_krylov``)."""
     n = b.shape[0]
     if n == 0:
         return PPESolution(np.zeros(0), 0, 0.0)
@@ -912,25 +1061,32 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     if bnorm == 0.0:
         return PPESolution(np.zeros(n), 0, 0.0)
     x0 = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
+    def krylov(how, M):
+        return _krylov(A, b, x0, bnorm, how, M, tolerance, max_iterations, workspace)
+
+    # the lagged hierarchy's rebuild rule counts BiCGSTAB / CG iterations (build_iterations);
+    # a GMRES iteration is half a BiCGSTAB one (one V-cycle and one product, not two)
+    unit = 0.5 if method == "gmres" else 1.0
     if lagged is not None:
         M = lagged.operator(A, rows, n_particles, fine, method)
-        x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
-        lagged.report(iters, ok)
+        x, iters, residual, ok = krylov(method, M)
+        lagged.report(unit * iters, ok)
         if not ok and lagged.reused:  # the lagged hierarchy was too stale: rebuild and retry
             M = lagged.operator(A, rows, n_particles, fine, method)
-            x, iters2, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance,
-                                              max_iterations)
+            x, iters2, residual, ok = krylov(method, M)
             iters += iters2
-            lagged.report(iters2, ok)
+            lagged.report(unit * iters2, ok)
     else:
         M = make_preconditioner(A, preconditioner, method)
-        x, iters, residual, ok = _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations)
+        x, iters, residual, ok = krylov(method, M)
     tried = f"{method} + {preconditioner}"
-    if not ok and method != "gmres":
-        # BiCGSTAB can break down on the nonsymmetric matrix; GMRES cannot (it may stagnate)
-        x2, it2, res2, ok = _krylov(A, b, x0, bnorm, "gmres", M, tolerance, max_iterations)
+    if not ok:
+        # BiCGSTAB can break down on the nonsymmetric matrix, GMRES cannot (it may stagnate);
+        # CG needs a symmetric matrix: the other method gets a try
+        other = "bicgstab" if method == "gmres" else "gmres"
+        x2, it2, res2, ok = krylov(other, M)
         iters += it2
-        tried += ", then gmres"
+        tried += f", then {other}"
         if res2 < residual:
             x, residual = x2, res2
     if not ok:
@@ -941,13 +1097,24 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     return PPESolution(x, iters, residual)
 
 
-def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations):
-    """One Krylov solve from x0; returns (x, iterations, relative residual, converged)."""
-    if isinstance(M, _Operator) and method in ("cg", "bicgstab") and M.lu is None:
+def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=None):
+    """One Krylov solve from x0; returns (x, iterations, relative residual, converged).
+    GMRES keeps its basis in ``workspace`` (fluid_solver.workspace) when given: 2m + 1
+    vectors, 46 MB for a 3D 100k system, whose first-touch page faults would cost every
+    solve several ms."""
+    if isinstance(M, _Operator) and M.lu is None:
         x = x0.copy()
-        loop = _pcg if method == "cg" else _bicgstab
-        iters, status, rnorm = loop(M.amat, M.fine, M.trans, M.coarse, M.code, b, x,
-                                    tolerance * bnorm, max_iterations, _nblock())
+        n = b.shape[0]
+        if method == "gmres":
+            m = min(GMRES_RESTART, max(n, 1))
+            basis = _ws.get(workspace, "ppe.gmres_basis", (2 * m + 1, n))
+            iters, status, rnorm = _gmres(M.amat, M.fine, M.trans, M.coarse, M.code, b, x,
+                                          tolerance * bnorm, max_iterations, _nblock(),
+                                          basis[:m + 1], basis[m + 1:])
+        else:
+            loop = _pcg if method == "cg" else _bicgstab
+            iters, status, rnorm = loop(M.amat, M.fine, M.trans, M.coarse, M.code, b, x,
+                                        tolerance * bnorm, max_iterations, _nblock())
         residual = float(rnorm / bnorm)
         ok = status == 0 and np.isfinite(residual) and residual <= tolerance
         return x, int(iters), residual, ok

@@ -39,7 +39,7 @@ from .operators import (divergence, free_surface, gradient, near_surface, pair_g
                         reference_number_density)
 from .particles import build_lattice
 from .ppe import assemble_ppe, floating_islands
-from .pressure_solvers import LaggedPreconditioner, solve_ppe
+from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
 from .shifting import ops_shift_corrected
 from .solids import (VOLUME_PAIR_SKIN, SameMemberPairs, SolidParticles, overlapping_fluid,
                      renormalise_per_element, volume_ratio_increment)
@@ -238,9 +238,8 @@ class FluidSolver:
         self.laplacian_fallback_rows = 0
         self.safety_net_events = 0     # particles that went through a wall
         self._precond = LaggedPreconditioner(params.pressure_solver.preconditioner)
-        ps = params.pressure_solver    # 'auto': CG on the symmetric Morris matrix, else BiCGSTAB
-        self._ppe_method = ps.method if ps.method != "auto" else (
-            "cg" if params.laplacian == "morris" and ps.preconditioner != "ilu" else "bicgstab")
+        # 'auto': pressure_solvers.auto_method, per solve (it depends on the system's size)
+        self._ppe_method = params.pressure_solver.method
         self._ws = Workspace()          # pair arrays reused from step to step
         self._p_prev, self._dt_prev = None, dt   # the pressure of the step before (warm_start)
         self._volume_pairs = None       # SameMemberPairs of the volume correction (eq 36)
@@ -387,12 +386,14 @@ class FluidSolver:
         tm["assembly"] = t3 - t2
         ps = P.pressure_solver
         try:
+            method = self._ppe_method if self._ppe_method != "auto" else auto_method(
+                ps.preconditioner, len(rows), self.laplacian_model == LAPLACIAN_MODELS["morris"])
             sol = solve_ppe(indptr, indices, data, b, self._initial_pressure(rows, dt),
-                            method=self._ppe_method,
+                            method=method,
                             preconditioner=ps.preconditioner, tolerance=ps.tolerance,
                             max_iterations=ps.max_iterations, lagged=self._precond,
                             rows=self.ids[rows], n_particles=n, sorted_indices=True,
-                            fine=extras.fine)
+                            fine=extras.fine, workspace=self._ws)
         except RuntimeError as e:
             raise FluidBlowUp(f"step {self.step_index}: pressure solve failed: {e}") from e
         p_new = np.zeros(n)

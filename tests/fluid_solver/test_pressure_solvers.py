@@ -9,7 +9,7 @@ import scipy.sparse.linalg as spla
 
 from fluid_solver.pressure_solvers import (AUTO_AMG_SIZE, AMGHierarchy, LaggedPreconditioner,
                                            PressureSolveError, _Operator, _parts_matrix,
-                                           _precondition, filtered, solve_ppe)
+                                           _precondition, auto_method, filtered, solve_ppe)
 
 
 def ppe_like(n, *, symmetric=True, seed=0, jitter=0.3, shift=0.0):
@@ -98,7 +98,7 @@ def test_cg_refuses_ilu_and_auto_gives_it_a_symmetric_preconditioner():
     assert s.iterations < 20, s.iterations
 
 
-@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+@pytest.mark.parametrize("method", ["cg", "bicgstab", "gmres"])
 def test_tolerance_is_honoured_and_warm_start_saves_iterations(method):
     A = ppe_like(70)
     assert A.shape[0] >= AUTO_AMG_SIZE          # auto -> numba AMG
@@ -116,11 +116,26 @@ def test_tolerance_is_honoured_and_warm_start_saves_iterations(method):
 def test_non_convergence_raises_with_the_residual():
     A = ppe_like(30, symmetric=False)
     b = _rhs(A.shape[0])
-    for pre in ("none", "amg", "ilu"):
-        with pytest.raises(PressureSolveError, match="residual") as e:
-            _solve(A, b, method="bicgstab", preconditioner=pre, tolerance=1e-14,
-                   max_iterations=1)
-        assert e.value.residual > 1e-14 and np.isfinite(e.value.residual)
+    for method in ("bicgstab", "gmres"):
+        for pre in ("none", "amg", "ilu"):
+            with pytest.raises(PressureSolveError, match="residual") as e:
+                _solve(A, b, method=method, preconditioner=pre, tolerance=1e-14,
+                       max_iterations=1)
+            assert e.value.residual > 1e-14 and np.isfinite(e.value.residual)
+            other = "bicgstab" if method == "gmres" else "gmres"
+            assert f"{method} + {pre}, then {other}" in str(e.value)
+
+
+def test_auto_method_follows_the_matrix_and_the_preconditioner():
+    big = AUTO_AMG_SIZE
+    assert auto_method("auto", big, symmetric=True) == "cg"
+    assert auto_method("auto", big, symmetric=False) == "gmres"    # numba AMG
+    assert auto_method("auto", big - 1, symmetric=False) == "bicgstab"  # ILU, through scipy
+    assert auto_method("auto", big - 1, symmetric=True) == "cg"    # AMG: CG needs symmetry
+    assert auto_method("ilu", big, symmetric=True) == "bicgstab"
+    assert auto_method("pyamg", big, symmetric=False) == "bicgstab"
+    for pre in ("jacobi", "none"):
+        assert auto_method(pre, big, symmetric=False) == "gmres"
 
 
 def test_unknown_options_are_refused():
