@@ -890,9 +890,11 @@ def auto_method(preconditioner, n, symmetric):
     """The Krylov method of ``method = 'auto'`` for n unknowns: CG on a symmetric matrix
     (Morris) with a symmetric preconditioner (not ILU); else GMRES where the preconditioner
     is a numba one (amg, jacobi, none), BiCGSTAB through scipy (ilu, pyamg).  Measured on the
-    dam-break systems with the lagged AMG (/tmp/s8/gm.py, the same warm start and
-    tolerance): GMRES took 4 V-cycles per 3D 100k solve where BiCGSTAB took 2.8 iterations
-    of two each, and 8 per 2D 25k full_inverse solve against 5.0 iterations."""
+    full_inverse dam breaks of benchmarks/fluid_step.py with the lagged AMG (same warm start
+    and tolerance): GMRES took 4 V-cycles per 3D 100k solve at steps 20-35, where BiCGSTAB
+    took 2.9 iterations of two (solve 145-162 against 160-188 ms; at steps 2-42, 2.5
+    iterations, the two were equal), and 7.4 per 2D 25k solve against 4.9 iterations (solve
+    22-27 against 24-35 ms, steps 100-300)."""
     kind = _resolve(preconditioner, n, "cg" if symmetric else None)
     if symmetric and kind != "ilu":
         return "cg"
