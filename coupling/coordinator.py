@@ -276,11 +276,11 @@ class Coordinator:
         (run_step), so the two processes' busy times overlap too and cannot be added up.
 
         The coupling's cost is read off the critical process, the one with the most work of
-        its own, busy less exchange (the fluid, in practice): without any coupling cost that process would only compute.
-        So ``share`` = (control + data + mapping + volume correction) / step, all of the
-        critical process, where control is its idle time (control round trips, scheduling,
-        the coordinator's bookkeeping) and data its exchange time.  ``processes`` gives every
-        process's own breakdown."""
+        its own, busy less exchange (the fluid, in practice): without any coupling cost that
+        process would only compute.  So ``share`` = (control + data + mapping + volume
+        correction) / step, all of the critical process, where control is its idle time
+        (control round trips, scheduling, the coordinator's bookkeeping) and data its exchange
+        time.  ``processes`` gives every process's own breakdown."""
         step = self.window[1] - self.window[0] if self.window is not None else 0.0
         procs = {}
         for p, part in self.busy.items():
