@@ -139,3 +139,11 @@ def test_first_steps_get_the_compile_timeout():
     tp = TransportParams(step_timeout=5.0, first_steps_timeout=600.0)
     assert [tp.phase_timeout(s) for s in (0, 1, 2, 3, 50)] == [600.0, 600.0, 600.0, 5.0, 5.0]
     assert TransportParams(step_timeout=1000.0).phase_timeout(1) == 1000.0
+
+
+def test_fluid_monitor_kinds_are_the_fluid_solvers():
+    """coupling.config keeps its own list (it does not import the solvers); it must offer
+    every fluid monitor and no other."""
+    from coupling.config import MONITOR_KINDS
+    from fluid_solver.monitors import MONITORS
+    assert {k for k, src in MONITOR_KINDS.items() if src == "fluid"} == set(MONITORS)

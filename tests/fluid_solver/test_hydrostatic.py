@@ -43,3 +43,19 @@ def test_hydrostatic_pressure_and_rest(laplacian):
     assert report.n_surface == NX           # only the top row is free surface
     probe = s.monitor("pressure_probe", point=(0.5 * NX * DX, 5 * DX))
     assert probe == pytest.approx(RHO * G * (H - 5 * DX), rel=0.02)
+
+
+def test_energy_monitors_of_the_still_tank():
+    """At rest: no kinetic energy, and the potential energy of the block of height H and width
+    W is rho g W H^2 / 2 exactly (cell-centred particles of mass rho dx^2, mean height H / 2).
+    Settling changes it by a fraction of a particle layer's weight times dx."""
+    s = _tank("full_inverse")
+    W, H = NX * DX, NY * DX
+    assert s.monitor("kinetic_energy") == 0.0
+    assert s.monitor("potential_energy") == pytest.approx(RHO * G * W * H * H / 2, rel=1e-12)
+    e0 = s.monitor("mechanical_energy")
+    assert e0 == s.monitor("potential_energy")
+    for _ in range(150):
+        s.advance()
+    layer = RHO * G * W * DX * DX      # one layer of particles lowered by dx
+    assert abs(s.monitor("mechanical_energy") - e0) < 0.1 * layer
