@@ -20,9 +20,11 @@ Two wall kinds, one ghost layout:
   corners), which is the exact image system of a box;
 * polygon walls (``[[fluid.walls]]``): planar convex faces (2D segments, 3D polygons).  A particle is
   mirrored across a face when it lies in front of it within the support and its foot lies on the
-  face; at concave joints of two faces (sharing a vertex) the double image is added too (exact for right
-  angles, approximate otherwise; 3D has no triple corner image).  The fluid side of each wall is
-  where most initial fluid near it lies (else the side of the fluid's centroid).
+  face; at concave joints of two faces (sharing a vertex) of 90 degrees or less the double image
+  is added too (exact for right angles, approximate for acute ones; 3D has no triple corner
+  image); an obtuse joint (the toe of a beach) has the two single images only.  The fluid side
+  of each wall is where most initial fluid near it lies (else the side of the fluid's
+  centroid).
 
 Safety net: particles are kept ``CLEARANCE dx`` in front of every wall (a particle's own image
 exerts no normal force, so nothing else stops one that drifts onto a wall from sticking there);
@@ -391,7 +393,12 @@ class WallSet:
             self.edge_q[f, :ne[f]] = eq[f]
             self.edge_m[f, :ne[f]] = em[f]
         self.n_edges = np.array(ne, dtype=np.int64)
-        # concave joints: faces sharing a vertex, each in front of the other (any walls)
+        # concave joints that get the double image: faces sharing a vertex, each in front of
+        # the other (any walls), at an interior angle of 90 degrees or less (the normals, into
+        # the fluid, at 90 degrees or more).  The double image is the source turned about the
+        # joint by twice the angle between the faces: behind the walls for such joints, but
+        # inside the fluid at an obtuse one (the toe of a 25-degree beach turned it 50 degrees,
+        # into the fluid; the dam break run up that beach gained 22 % in mechanical energy)
         self.concave = np.zeros((nf, nf), dtype=np.bool_)
         for a in range(nf):
             for b in range(nf):
@@ -401,7 +408,8 @@ class WallSet:
                 vb = self.edge_q[b, :ne[b]]
                 shared = np.min(np.linalg.norm(va[:, None] - vb[None], axis=2)) < 1e-9 * (1 + dx)
                 front = np.dot(self.face_origin[b] - self.face_origin[a], self.face_normal[a]) > 0
-                self.concave[a, b] = shared and front
+                closed = np.dot(self.face_normal[a], self.face_normal[b]) <= 1e-9
+                self.concave[a, b] = shared and front and closed
 
     @property
     def n_faces(self):

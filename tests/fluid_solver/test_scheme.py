@@ -231,6 +231,31 @@ def test_polygon_walls_reproduce_the_box_tank():
     assert np.allclose(a.vmap[ka], b.vmap[kb])
 
 
+def test_joint_images_stay_behind_the_walls():
+    """A polyline with a right-angle corner and the obtuse toe of a 25-degree beach.  The
+    right-angle corner gets the double image (the exact image system); at the toe the double
+    image would be the particle turned 50 degrees about the toe, into the fluid, so none is
+    made there.  No ghost may lie in the fluid region (a beach-run dam break gained 22 % in
+    mechanical energy from those at the toe)."""
+    slope = np.tan(np.radians(25.0))
+    pts = ((0.0, 0.3), (0.0, 0.0), (0.5, 0.0), (1.5, slope))
+    P = _params(tank=None, walls=(WallParams(points=pts),),
+                blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.2, 0.1)),))
+    rng = np.random.default_rng(1)
+    x = np.column_stack([rng.uniform(0.0, 0.7, 4000), rng.uniform(0.0, 0.1, 4000)])
+    inside = (x[:, 0] > 0.0) & (x[:, 1] > 0.0) & (x[:, 1] > (x[:, 0] - 0.5) * slope)
+    x = x[inside]
+    walls = WallSet(params=P, dimension=2, radius=0.03, gravity=G, x_fluid=x[x[:, 0] < 0.2])
+    g = walls.ghosts(x)
+    fluid_side = ((g.x[:, 0] > 0.0) & (g.x[:, 1] > 0.0)
+                  & (g.x[:, 1] > (g.x[:, 0] - 0.5) * slope + 1e-12))
+    assert not fluid_side.any(), g.x[fluid_side][:5]
+    corner = walls.ghosts(np.array([[0.01, 0.02]]))
+    assert any(np.allclose(y, (-0.01, -0.02)) for y in corner.x)      # the double image
+    toe = walls.ghosts(np.array([[0.495, 0.012]]))                     # feet on both faces
+    assert len(toe.src) == 2
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("change, key", [
     (dict(blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.2, 0.1)),)), "fluid.blocks[0]"),
