@@ -17,7 +17,8 @@ Two wall kinds, one ghost layout:
 
 * the box tank (``[fluid.tank]``): axis-aligned faces; at corners every combination of the faces in
   range is mirrored (the double image at 2D corners, double and triple images at 3D edges and
-  corners), which is the exact image system of a box;
+  corners), which is the exact image system of a box; a box face hidden from a particle by a
+  polygon wall (the floor under a beach slope) gives it no image;
 * polygon walls (``[[fluid.walls]]``): planar convex faces (2D segments, 3D polygons).  A particle is
   mirrored across a face when it lies in front of it within the support and its foot lies on the
   face; at concave joints of two faces (sharing a vertex) of 90 degrees or less the double image
@@ -78,8 +79,40 @@ def mirrored_rows(v, src, vmap, a, negate):
 
 # ----------------------------------------------------------------------------- box tank
 @njit(cache=True)
-def _box_flags(xi, lower, upper, has_lo, has_hi, radius, flags, planes):
-    """Per axis: 0 no wall in range, 1 lower, 2 upper; planes[a] = wall coordinate."""
+def _hidden_by_face(xi, a, plane, faces):
+    """The box face ``x[a] = plane`` is hidden from xi by a polygon face: the segment from xi
+    to its foot on the box face passes through a polygon face (the box floor under a beach
+    slope).  Its images would sit behind the slope on top of the slope's own, with their
+    pressure continued from the floor."""
+    origin, normal, edge_q, edge_m, n_edges, tol = faces
+    dim = xi.shape[0]
+    for f in range(origin.shape[0]):
+        d0 = 0.0
+        d1 = 0.0
+        for b in range(dim):
+            foot = plane if b == a else xi[b]
+            d0 += (xi[b] - origin[f, b]) * normal[f, b]
+            d1 += (foot - origin[f, b]) * normal[f, b]
+        if not (d0 >= 0.0 and d1 < 0.0):
+            continue
+        t = d0 / (d0 - d1)            # where the segment meets the face's plane
+        on = True
+        for e in range(n_edges[f]):
+            sgn = 0.0
+            for b in range(dim):
+                foot = plane if b == a else xi[b]
+                sgn += (xi[b] + t * (foot - xi[b]) - edge_q[f, e, b]) * edge_m[f, e, b]
+            if sgn < -tol:
+                on = False
+        if on:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _box_flags(xi, lower, upper, has_lo, has_hi, radius, flags, planes, faces):
+    """Per axis: 0 no wall in range (or the wall hidden by a polygon face), 1 lower,
+    2 upper; planes[a] = wall coordinate."""
     k = 0
     for a in range(xi.shape[0]):
         flags[a] = 0
@@ -88,32 +121,36 @@ def _box_flags(xi, lower, upper, has_lo, has_hi, radius, flags, planes):
         if has_lo[a] and dlo < radius and (not has_hi[a] or dlo <= dhi):
             flags[a] = 1
             planes[a] = lower[a]
-            k += 1
         elif has_hi[a] and dhi < radius:
             flags[a] = 2
             planes[a] = upper[a]
+        if flags[a] != 0 and _hidden_by_face(xi, a, planes[a], faces):
+            flags[a] = 0
+        if flags[a] != 0:
             k += 1
     return k
 
 
 @njit(cache=True, parallel=True)
-def _box_count(x, lower, upper, has_lo, has_hi, radius):
+def _box_count(x, lower, upper, has_lo, has_hi, radius, faces):
     n, dim = x.shape
     count = np.zeros(n + 1, dtype=np.int64)
     for i in prange(n):
         flags = np.zeros(dim, dtype=np.int64)
         planes = np.zeros(dim)
-        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes)
+        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
         count[i + 1] = (1 << k) - 1
     return np.cumsum(count)
 
 
 @njit(cache=True, parallel=True)
-def box_ghosts(x, lower, upper, has_lo, has_hi, radius, rho0g):
+def box_ghosts(x, lower, upper, has_lo, has_hi, radius, rho0g, faces):
     """Exact image system of an axis-aligned box: all subsets of the faces in range (eqs 12-14);
-    vmap is the reflection (free slip; a no-slip wall differs in the viscous term only)."""
+    vmap is the reflection (free slip; a no-slip wall differs in the viscous term only).
+    ``faces``: the polygon faces (origin, normal, edge_q, edge_m, n_edges, tol; none: empty
+    arrays), which may hide a box face from a particle (_hidden_by_face)."""
     n, dim = x.shape
-    start = _box_count(x, lower, upper, has_lo, has_hi, radius)
+    start = _box_count(x, lower, upper, has_lo, has_hi, radius, faces)
     ng = start[n]
     xg = np.empty((ng, dim))
     src = np.empty(ng, dtype=np.int64)
@@ -124,7 +161,7 @@ def box_ghosts(x, lower, upper, has_lo, has_hi, radius, rho0g):
             continue
         flags = np.zeros(dim, dtype=np.int64)
         planes = np.zeros(dim)
-        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes)
+        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
         axes = np.empty(k, dtype=np.int64)
         m = 0
         for a in range(dim):
@@ -425,7 +462,9 @@ class WallSet:
         parts = []
         if self.has_box:
             parts.append(box_ghosts(x, self.lower, self.upper, self.has_lo, self.has_hi,
-                                    self.radius, self.rho0g))
+                                    self.radius, self.rho0g,
+                                    (self.face_origin, self.face_normal, self.edge_q,
+                                     self.edge_m, self.n_edges, self.tol)))
         if self.n_faces:
             parts.append(face_ghosts(x, self.face_origin, self.face_normal, self.edge_q,
                                      self.edge_m, self.n_edges, self.concave, self.radius,

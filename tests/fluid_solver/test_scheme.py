@@ -256,6 +256,32 @@ def test_joint_images_stay_behind_the_walls():
     assert len(toe.src) == 2
 
 
+def test_box_floor_under_a_beach_slope_has_no_images():
+    """A beach slope declared as a polygon wall on the floor of a box tank: the floor under
+    the slope is hidden from the fluid, so the ghosts must be those of the same boundary
+    declared as one polyline (floor up to the toe, then the slope).  Before, the box floor
+    mirrored the particles above the toe across the hidden floor as well."""
+    slope = np.tan(np.radians(25.0))
+    rng = np.random.default_rng(2)
+    x = np.column_stack([rng.uniform(0.0, 1.0, 4000), rng.uniform(0.0, 0.5, 4000)])
+    x = x[(x[:, 1] > (x[:, 0] - 0.5) * slope + 0.002) & (x[:, 0] < 0.998) & (x[:, 1] > 0.002)]
+    box = _params(tank=TankParams(lower=(0.0, 0.0), upper=(1.0, 0.6)),
+                  walls=(WallParams(points=((0.5, 0.0), (1.0, 0.5 * slope))),))
+    poly = _params(tank=None, walls=(WallParams(points=((0.0, 0.6), (0.0, 0.0), (0.5, 0.0),
+                                                        (1.0, 0.5 * slope), (1.0, 0.6))),))
+    a = WallSet(params=box, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
+    b = WallSet(params=poly, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
+    # the polyline's right wall meets the slope at an acute joint (its double image is
+    # approximate); compare away from it
+    keep = lambda g: np.linalg.norm(x[g.src] - (1.0, 0.5 * slope), axis=1) > 0.03
+    ka, kb = keep(a), keep(b)
+    key = lambda g, k: np.lexsort((g.x[k, 1], g.x[k, 0], g.src[k]))
+    sa, sb = key(a, ka), key(b, kb)
+    assert ka.sum() == kb.sum()
+    assert np.array_equal(a.src[ka][sa], b.src[kb][sb])
+    assert np.allclose(a.x[ka][sa], b.x[kb][sb]) and np.allclose(a.c[ka][sa], b.c[kb][sb])
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("change, key", [
     (dict(blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.2, 0.1)),)), "fluid.blocks[0]"),
