@@ -34,7 +34,7 @@ import pytest
 from fluid_solver.kernel import WENDLAND_C2, support_radius
 from fluid_solver.neighbours import build_neighbours
 from fluid_solver.operators import free_surface, pair_geometry, reference_number_density
-from fluid_solver.params import BlockParams, FluidParams, TankParams
+from fluid_solver.params import BlockParams, FluidParams, TankParams, WallParams
 from fluid_solver.solver import SPARSE_EIGENVALUE, FluidBlowUp, FluidSolver
 from fluid_solver.walls import WallSet
 
@@ -109,3 +109,34 @@ def test_a_splash_above_the_open_top_is_not_a_blow_up():
     s.x[i] = (0.5, 10.0)
     with pytest.raises(FluidBlowUp, match="left the domain"):
         s.advance()
+
+
+def test_dam_break_runs_up_a_beach_without_gaining_energy():
+    """The coarse dam break runs up a 25-degree beach (a polygon wall from the toe at x = 0.5 m
+    on the floor of a 2 m tank).  The flow can only dissipate mechanical energy; the scheme
+    itself gains 3.6 % during the collapse at this dx (the monitor's description), and the run
+    up to t* = 9 stays within 5.7 % of E0.  Before, the double image at the obtuse toe (the
+    particle turned 50 degrees, into the fluid) and the box floor's images under the slope
+    made it gain 22 % at t* = 8.5.  No particle ends below the slope or outside the tank.
+
+    Still open (not asserted): from t* = 9.5 the thin film left on the slope throws single
+    particles at it (43 kPa in a particle above the wall-clearance layer, whose particles are
+    free surface: its one-sided corrected gradient pulls it into the wall; the safety net
+    then removes its speed)."""
+    slope = np.tan(np.radians(25.0))
+    params = FluidParams(dx=0.025, tank=TankParams(lower=(0.0, 0.0), upper=(2.0, 1.0)),
+                         walls=(WallParams(points=((0.5, 0.0), (2.0, 1.5 * slope))),),
+                         blocks=(BlockParams(lower=(0.0, 0.0), upper=(L, H)),))
+    s = FluidSolver(params=params, dimension=2, gravity=(0.0, -G), dt=1e-3)
+    tref = np.sqrt(2 * G / L)
+    e0 = s.monitor("mechanical_energy")
+    gain, runup = 0.0, 0.0
+    while s.time * tref < 9.0:
+        s.advance()
+        gain = max(gain, s.monitor("mechanical_energy") / e0 - 1.0)
+        x = s.x[:s.n_fluid]
+        assert np.all(x[:, 1] > (x[:, 0] - 0.5) * slope), "a particle went through the slope"
+        runup = max(runup, float(x[:, 1].max()))
+    assert gain < 0.08, gain
+    assert runup > H                  # the bore climbed the beach above the column's height
+    assert s.monitor("particles_outside") == 0
