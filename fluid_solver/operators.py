@@ -664,6 +664,34 @@ def _near_surface_scatter(ptr, idx, surface):
     return out
 
 
+@njit(cache=True, parallel=True)
+def _film_rows(ptr, idx, surface, near):
+    n = near.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in prange(n):
+        if near[i] and not surface[i]:
+            alone = True
+            for p in range(ptr[i], ptr[i + 1]):
+                j = idx[p]
+                if j < n and not surface[j]:
+                    alone = False
+                    break
+            out[i] = alone
+    return out
+
+
+def film_particles(nl, surface, near):
+    """Particles that are not free surface but whose real neighbours all are, (n_query,):
+    the inner layer of a film two particles thick (on a beach after the run-up).  Their PPE
+    row has no unknown but their own: p_i = -b_i / sum_j w_ij, which answered the converging
+    flow of a film particle moving onto the wall-clearance layer with 10-43 kPa, and their
+    one-sided corrected gradient then pulled them into the wall (a dam break on a beach:
+    5.3 m/s, 5 % of the mechanical energy in one particle).  Only the rows of ``near``
+    (near_surface) are read: every other particle has no surface neighbour."""
+    return _film_rows(nl.ptr, nl.idx, np.ascontiguousarray(surface, dtype=np.bool_),
+                      np.ascontiguousarray(near, dtype=np.bool_))
+
+
 def near_surface(nl, surface):
     """Particles that are surface particles or have one within the support radius, (n_query,)."""
     surface = np.ascontiguousarray(surface, dtype=np.bool_)

@@ -35,8 +35,8 @@ from . import monitors
 from .kernel import kernel_code, support_radius
 from .laplacian import LAPLACIAN_MODELS, laplacian_code, laplacian_weights
 from .neighbours import build_neighbours, cell_sort_order
-from .operators import (divergence, free_surface, gradient, near_surface, pair_geometry,
-                        reference_number_density)
+from .operators import (divergence, film_particles, free_surface, gradient, near_surface,
+                        pair_geometry, reference_number_density)
 from .particles import build_lattice
 from .ppe import assemble_ppe, floating_islands
 from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
@@ -350,6 +350,10 @@ class FluidSolver:
         else:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
+        if P.free_surface:
+            # the inner layer of a two-particle film is surface too; near does not change:
+            # the neighbours of such a particle are all surface particles
+            surface |= film_particles(nl, surface, near)
         w, lap_v = w_morris if morris else self._laplacian(nl, gw, vol_all, L, near, v_visc)
         # 3. viscous term (PMS step 1) and predictor (eq 2, PMS step 2)
         visc = P.nu * lap_v
