@@ -682,8 +682,10 @@ def _film_rows(ptr, idx, surface, near):
 
 def film_particles(nl, surface, near):
     """Particles that are not free surface but whose real neighbours all are, (n_query,):
-    the inner layer of a film two particles thick (on a beach after the run-up).  Their PPE
-    row has no unknown but their own: p_i = -b_i / sum_j w_ij, which answered the converging
+    a particle riding a film of surface particles (on the wall-clearance layer of a beach
+    after the run-up; a regular two-layer film is not one: its bottom layer is a chain of
+    unknowns).  Their PPE row has no unknown but their own: p_i = -b_i / sum_j w_ij, which
+    answered the converging
     flow of a film particle moving onto the wall-clearance layer with 10-43 kPa, and their
     one-sided corrected gradient then pulled them into the wall (a dam break on a beach:
     5.3 m/s, 5 % of the mechanical energy in one particle).  Only the rows of ``near``

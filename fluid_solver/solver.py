@@ -351,8 +351,8 @@ class FluidSolver:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
         if P.free_surface:
-            # the inner layer of a two-particle film is surface too; near does not change:
-            # the neighbours of such a particle are all surface particles
+            # a particle whose real neighbours are all surface is surface too; near does not
+            # change: the neighbours of such a particle are all surface particles
             surface |= film_particles(nl, surface, near)
         w, lap_v = w_morris if morris else self._laplacian(nl, gw, vol_all, L, near, v_visc)
         # 3. viscous term (PMS step 1) and predictor (eq 2, PMS step 2)
