@@ -282,6 +282,34 @@ def test_box_floor_under_a_beach_slope_has_no_images():
     assert np.allclose(a.x[ka][sa], b.x[kb][sb]) and np.allclose(a.c[ka][sa], b.c[kb][sb])
 
 
+def test_box_floor_under_a_3d_beach_slope_has_no_images():
+    """The 3D form of the beach: a box tank (0.2 x 0.1 x 0.3 m, open top) with an inclined
+    quad from the toe line x = 0.1 up to the right wall.  Particles above the slope near the
+    toe get no image across the hidden floor, and no ghost lies in the fluid."""
+    slope = np.tan(np.radians(25.0))
+    zr = 0.1 * slope
+    quad = ((0.1, 0.0, 0.0), (0.2, 0.0, zr), (0.2, 0.1, zr), (0.1, 0.1, 0.0))
+    P = _params(tank=TankParams(lower=(0.0, 0.0, 0.0), upper=(0.2, 0.1, 0.3)),
+                walls=(WallParams(points=quad),),
+                blocks=(BlockParams(lower=(0.0, 0.0, 0.0), upper=(0.05, 0.1, 0.1)),))
+    rng = np.random.default_rng(3)
+    x = rng.uniform((0.0, 0.0, 0.0), (0.2, 0.1, 0.1), (6000, 3))
+    x = x[(x[:, 2] > (x[:, 0] - 0.1) * slope + 1e-3) & (x[:, 2] > 1e-3)]
+    walls = WallSet(params=P, dimension=3, radius=0.02, gravity=(0.0, 0.0, -9.81),
+                    x_fluid=x[x[:, 0] < 0.05])
+    g = walls.ghosts(x)
+    inside = ((g.x > 0.0).all(axis=1) & (g.x < (0.2, 0.1, 0.3)).all(axis=1)
+              & (g.x[:, 2] > (g.x[:, 0] - 0.1) * slope + 1e-12))
+    assert not inside.any(), g.x[inside][:5]
+    # a particle above the slope, 5 mm past the toe, within the support of the floor plane:
+    # its images are the slope's (and the side walls'), none across the floor
+    p = np.array([[0.105, 0.05, 0.01]])
+    gp = walls.ghosts(p)
+    floor_image = np.isclose(gp.x[:, 2], -0.01) & np.isclose(gp.x[:, 0], 0.105)
+    assert not floor_image.any()
+    assert len(gp.src) >= 1
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("change, key", [
     (dict(blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.2, 0.1)),)), "fluid.blocks[0]"),
