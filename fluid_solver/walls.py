@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -132,57 +133,62 @@ def _box_flags(xi, lower, upper, has_lo, has_hi, radius, flags, planes, faces):
 
 
 @njit(cache=True, parallel=True)
-def _box_count(x, lower, upper, has_lo, has_hi, radius, faces):
+def _box_count(x, lower, upper, has_lo, has_hi, radius, faces, nblock):
+    """Ghost count offsets; the rows run in nblock blocks with their own scratch (small
+    arrays allocated per particle cost 2 ms per 2D 25k step, 10 times the work)."""
     n, dim = x.shape
     count = np.zeros(n + 1, dtype=np.int64)
-    for i in prange(n):
+    for blk in prange(nblock):
         flags = np.zeros(dim, dtype=np.int64)
         planes = np.zeros(dim)
-        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
-        count[i + 1] = (1 << k) - 1
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
+            count[i + 1] = (1 << k) - 1
     return np.cumsum(count)
 
 
 @njit(cache=True, parallel=True)
-def box_ghosts(x, lower, upper, has_lo, has_hi, radius, rho0g, faces):
+def box_ghosts(x, lower, upper, has_lo, has_hi, radius, rho0g, faces, nblock):
     """Exact image system of an axis-aligned box: all subsets of the faces in range (eqs 12-14);
     vmap is the reflection (free slip; a no-slip wall differs in the viscous term only).
     ``faces``: the polygon faces (origin, normal, edge_q, edge_m, n_edges, tol; none: empty
-    arrays), which may hide a box face from a particle (_hidden_by_face)."""
+    arrays), which may hide a box face from a particle (_hidden_by_face).  The rows run in
+    ``nblock`` blocks, each with its own scratch."""
     n, dim = x.shape
-    start = _box_count(x, lower, upper, has_lo, has_hi, radius, faces)
+    start = _box_count(x, lower, upper, has_lo, has_hi, radius, faces, nblock)
     ng = start[n]
     xg = np.empty((ng, dim))
     src = np.empty(ng, dtype=np.int64)
     vmap = np.zeros((ng, dim, dim))
     c = np.empty(ng)
-    for i in prange(n):
-        if start[i + 1] == start[i]:       # no wall in range (most particles): nothing to do
-            continue
+    for blk in prange(nblock):
         flags = np.zeros(dim, dtype=np.int64)
         planes = np.zeros(dim)
-        k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
-        axes = np.empty(k, dtype=np.int64)
-        m = 0
-        for a in range(dim):
-            if flags[a] != 0:
-                axes[m] = a
-                m += 1
-        for s in range(1, 1 << k):
-            g = start[i] + s - 1
-            cg = 0.0
+        axes = np.empty(dim, dtype=np.int64)
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            if start[i + 1] == start[i]:       # no wall in range (most particles)
+                continue
+            k = _box_flags(x[i], lower, upper, has_lo, has_hi, radius, flags, planes, faces)
+            m = 0
             for a in range(dim):
-                xg[g, a] = x[i, a]
-                vmap[g, a, a] = 1.0
-            for b in range(k):
-                if (s >> b) & 1:
-                    a = axes[b]
-                    xg[g, a] = 2.0 * planes[a] - x[i, a]
-                    vmap[g, a, a] = -1.0
-            for a in range(dim):
-                cg += rho0g[a] * (xg[g, a] - x[i, a])
-            c[g] = cg
-            src[g] = i
+                if flags[a] != 0:
+                    axes[m] = a
+                    m += 1
+            for s in range(1, 1 << k):
+                g = start[i] + s - 1
+                cg = 0.0
+                for a in range(dim):
+                    xg[g, a] = x[i, a]
+                    vmap[g, a, a] = 1.0
+                for b in range(k):
+                    if (s >> b) & 1:
+                        a = axes[b]
+                        xg[g, a] = 2.0 * planes[a] - x[i, a]
+                        vmap[g, a, a] = -1.0
+                for a in range(dim):
+                    cg += rho0g[a] * (xg[g, a] - x[i, a])
+                c[g] = cg
+                src[g] = i
     return xg, src, vmap, c
 
 
@@ -464,7 +470,8 @@ class WallSet:
             parts.append(box_ghosts(x, self.lower, self.upper, self.has_lo, self.has_hi,
                                     self.radius, self.rho0g,
                                     (self.face_origin, self.face_normal, self.edge_q,
-                                     self.edge_m, self.n_edges, self.tol)))
+                                     self.edge_m, self.n_edges, self.tol),
+                                    max(min(len(x), 16 * numba.get_num_threads()), 1)))
         if self.n_faces:
             parts.append(face_ghosts(x, self.face_origin, self.face_normal, self.edge_q,
                                      self.edge_m, self.n_edges, self.concave, self.radius,
