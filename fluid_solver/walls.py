@@ -268,44 +268,67 @@ def _count_face_ghosts(near, k, concave):
     return m
 
 
+@njit(cache=True)
+def _reflect_map(R, f, normal):
+    """R <- (I - 2 n n^T) R for the unit normal n of face f (in place)."""
+    dim = R.shape[0]
+    for c in range(dim):
+        d = 0.0
+        for a in range(dim):
+            d += normal[f, a] * R[a, c]
+        for a in range(dim):
+            R[a, c] -= 2.0 * normal[f, a] * d
+
+
 @njit(cache=True, parallel=True)
-def face_ghosts(x, origin, normal, edge_q, edge_m, n_edges, concave, radius, tol, rho0g):
+def face_ghosts(x, origin, normal, edge_q, edge_m, n_edges, concave, radius, tol, rho0g,
+                nblock):
     """Mirror images across polygon faces in range, plus double images at concave joints;
-    vmap is the reflection (free slip; a no-slip wall differs in the viscous term only)."""
+    vmap is the reflection (free slip; a no-slip wall differs in the viscous term only).
+    The rows run in ``nblock`` blocks, each with its own scratch."""
     n, dim = x.shape
     nf = origin.shape[0]
     count = np.zeros(n + 1, dtype=np.int64)
-    for i in prange(n):
+    for blk in prange(nblock):
         near = np.empty(nf, dtype=np.int64)
-        k = _faces_in_range(x[i], origin, normal, edge_q, edge_m, n_edges, radius, tol, near)
-        count[i + 1] = _count_face_ghosts(near, k, concave)
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            k = _faces_in_range(x[i], origin, normal, edge_q, edge_m, n_edges, radius, tol,
+                                near)
+            count[i + 1] = _count_face_ghosts(near, k, concave)
     start = np.cumsum(count)
     ng = start[n]
     xg = np.empty((ng, dim))
     src = np.empty(ng, dtype=np.int64)
     vmap = np.zeros((ng, dim, dim))
     c = np.empty(ng)
-    for i in prange(n):
+    for blk in prange(nblock):
         near = np.empty(nf, dtype=np.int64)
-        k = _faces_in_range(x[i], origin, normal, edge_q, edge_m, n_edges, radius, tol, near)
-        g = start[i]
-        for p in range(k):
-            for q in range(p, k):
-                if q != p and not concave[near[p], near[q]]:
-                    continue
-                y = x[i].copy()
-                f = near[p]
-                _reflect(y, f, origin, normal)
-                R = np.eye(dim) - 2.0 * np.outer(normal[f], normal[f])
-                if q != p:
-                    f = near[q]
-                    _reflect(y, f, origin, normal)
-                    R = (np.eye(dim) - 2.0 * np.outer(normal[f], normal[f])) @ R
-                xg[g] = y
-                src[g] = i
-                vmap[g] = R
-                c[g] = np.sum(rho0g * (y - x[i]))
-                g += 1
+        for i in range(blk * n // nblock, (blk + 1) * n // nblock):
+            if start[i + 1] == start[i]:
+                continue
+            k = _faces_in_range(x[i], origin, normal, edge_q, edge_m, n_edges, radius, tol,
+                                near)
+            g = start[i]
+            for p in range(k):
+                for q in range(p, k):
+                    if q != p and not concave[near[p], near[q]]:
+                        continue
+                    y = xg[g]
+                    R = vmap[g]
+                    for a in range(dim):
+                        y[a] = x[i, a]
+                        R[a, a] = 1.0
+                    _reflect(y, near[p], origin, normal)
+                    _reflect_map(R, near[p], normal)
+                    if q != p:
+                        _reflect(y, near[q], origin, normal)
+                        _reflect_map(R, near[q], normal)
+                    cg = 0.0
+                    for a in range(dim):
+                        cg += rho0g[a] * (y[a] - x[i, a])
+                    src[g] = i
+                    c[g] = cg
+                    g += 1
     return xg, src, vmap, c
 
 
@@ -475,7 +498,8 @@ class WallSet:
         if self.n_faces:
             parts.append(face_ghosts(x, self.face_origin, self.face_normal, self.edge_q,
                                      self.edge_m, self.n_edges, self.concave, self.radius,
-                                     self.tol, self.rho0g))
+                                     self.tol, self.rho0g,
+                                     max(min(len(x), 16 * numba.get_num_threads()), 1)))
         if not parts:
             d = self.dim
             return Ghosts(np.empty((0, d)), np.empty(0, np.int64), np.empty((0, d, d)), np.empty(0),
