@@ -9,7 +9,7 @@ import scipy.sparse.linalg as spla
 
 from fluid_solver.pressure_solvers import (AUTO_AMG_SIZE, AMGHierarchy, LaggedPreconditioner,
                                            PressureSolveError, _Operator, _parts_matrix,
-                                           _precondition, auto_method, filtered, solve_ppe)
+                                           auto_method, filtered, solve_ppe)
 
 
 def ppe_like(n, *, symmetric=True, seed=0, jitter=0.3, shift=0.0):
