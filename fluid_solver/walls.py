@@ -21,11 +21,13 @@ Two wall kinds, one ghost layout:
   polygon wall (the floor under a beach slope) gives it no image;
 * polygon walls (``[[fluid.walls]]``): planar convex faces (2D segments, 3D polygons).  A particle is
   mirrored across a face when it lies in front of it within the support and its foot lies on the
-  face; at concave joints of two faces (sharing a vertex) of 90 degrees or less the double image
-  is added too (exact for right angles, approximate for acute ones; 3D has no triple corner
-  image); an obtuse joint (the toe of a beach) has the two single images only.  The fluid side
-  of each wall is where most initial fluid near it lies (else the side of the fluid's
-  centroid).
+  face; at concave joints of 90 degrees or less, of two faces (sharing a vertex) or of a face
+  with a box face it touches (an obstacle on the tank floor, the side walls of a 3D beach),
+  the double image is added too: exact for right angles; at acute joints both double images
+  (the source turned both ways about the joint), still approximate (a 60-degree wedge has a
+  third, 3D has no triple corner image); an obtuse joint (the toe of a beach) has the two
+  single images only.  The fluid side of each wall is where most initial fluid near it lies
+  (else the side of the fluid's centroid).
 
 Safety net: particles are kept ``CLEARANCE dx`` in front of every wall (a particle's own image
 exerts no normal force, so nothing else stops one that drifts onto a wall from sticking there);
@@ -263,8 +265,30 @@ def _count_face_ghosts(near, k, concave):
     m = k
     for p in range(k):
         for q in range(p + 1, k):
-            if concave[near[p], near[q]]:
-                m += 1
+            m += concave[near[p], near[q]]
+    return m
+
+
+@njit(cache=True)
+def _box_joint_flags(xi, near, k, box, box_joint, radius, faces, flags, planes):
+    """The number of double images of xi at joints of its polygon faces in range (near[:k])
+    with box faces (box_joint); flags / planes as _box_flags (all 0 when there are none)."""
+    lower, upper, has_lo, has_hi = box
+    dim = xi.shape[0]
+    joints = False
+    for p in range(k):
+        for a in range(dim):
+            joints = joints or box_joint[near[p], a, 0] > 0 or box_joint[near[p], a, 1] > 0
+    if not joints:
+        for a in range(dim):
+            flags[a] = 0
+        return 0
+    _box_flags(xi, lower, upper, has_lo, has_hi, radius, flags, planes, faces)
+    m = 0
+    for p in range(k):
+        for a in range(dim):
+            if flags[a] != 0:
+                m += box_joint[near[p], a, flags[a] - 1]
     return m
 
 
@@ -280,21 +304,61 @@ def _reflect_map(R, f, normal):
             R[a, c] -= 2.0 * normal[f, a] * d
 
 
+@njit(cache=True)
+def _image_start(xi, y, R):
+    """y <- xi, R <- I (R zero on entry)."""
+    for a in range(xi.shape[0]):
+        y[a] = xi[a]
+        R[a, a] = 1.0
+
+
+@njit(cache=True)
+def _reflect_face(y, R, f, origin, normal):
+    """The image point y and its velocity map R, reflected across the plane of face f."""
+    _reflect(y, f, origin, normal)
+    _reflect_map(R, f, normal)
+
+
+@njit(cache=True)
+def _reflect_plane(y, R, b, plane):
+    """The same across the box plane x[b] = plane (R <- (I - 2 e_b e_b^T) R negates row b)."""
+    y[b] = 2.0 * plane - y[b]
+    for a in range(y.shape[0]):
+        R[b, a] = -R[b, a]
+
+
+@njit(cache=True)
+def _pressure_offset(rho0g, y, xi):
+    """c_g = rho0 g . (x_g - x_src) (eq 14)."""
+    cg = 0.0
+    for a in range(y.shape[0]):
+        cg += rho0g[a] * (y[a] - xi[a])
+    return cg
+
+
 @njit(cache=True, parallel=True)
 def face_ghosts(x, origin, normal, edge_q, edge_m, n_edges, concave, radius, tol, rho0g,
-                nblock):
-    """Mirror images across polygon faces in range, plus double images at concave joints;
-    vmap is the reflection (free slip; a no-slip wall differs in the viscous term only).
-    The rows run in ``nblock`` blocks, each with its own scratch."""
+                nblock, box, box_joint):
+    """Mirror images across polygon faces in range, plus double images at concave joints of two
+    polygon faces and of a polygon face with a box face (``box`` = (lower, upper, has_lo,
+    has_hi), ``box_joint[f, a, side]``: face f and the lower (0) / upper (1) box face of axis a
+    form such a joint, WallSet._build_faces); vmap is the reflection (free slip; a no-slip
+    wall differs in the viscous term only).  The rows run in ``nblock`` blocks, each with its
+    own scratch."""
     n, dim = x.shape
     nf = origin.shape[0]
+    faces = (origin, normal, edge_q, edge_m, n_edges, tol)
     count = np.zeros(n + 1, dtype=np.int64)
     for blk in prange(nblock):
         near = np.empty(nf, dtype=np.int64)
+        flags = np.zeros(dim, dtype=np.int64)
+        planes = np.zeros(dim)
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
             k = _faces_in_range(x[i], origin, normal, edge_q, edge_m, n_edges, radius, tol,
                                 near)
-            count[i + 1] = _count_face_ghosts(near, k, concave)
+            count[i + 1] = (_count_face_ghosts(near, k, concave)
+                            + _box_joint_flags(x[i], near, k, box, box_joint, radius, faces,
+                                               flags, planes))
     start = np.cumsum(count)
     ng = start[n]
     xg = np.empty((ng, dim))
@@ -303,6 +367,8 @@ def face_ghosts(x, origin, normal, edge_q, edge_m, n_edges, concave, radius, tol
     c = np.empty(ng)
     for blk in prange(nblock):
         near = np.empty(nf, dtype=np.int64)
+        flags = np.zeros(dim, dtype=np.int64)
+        planes = np.zeros(dim)
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
             if start[i + 1] == start[i]:
                 continue
@@ -311,24 +377,32 @@ def face_ghosts(x, origin, normal, edge_q, edge_m, n_edges, concave, radius, tol
             g = start[i]
             for p in range(k):
                 for q in range(p, k):
-                    if q != p and not concave[near[p], near[q]]:
+                    for order in range(1 if q == p else concave[near[p], near[q]]):
+                        first, second = (near[p], near[q]) if order == 0 else (near[q], near[p])
+                        _image_start(x[i], xg[g], vmap[g])
+                        _reflect_face(xg[g], vmap[g], first, origin, normal)
+                        if q != p:
+                            _reflect_face(xg[g], vmap[g], second, origin, normal)
+                        src[g] = i
+                        c[g] = _pressure_offset(rho0g, xg[g], x[i])
+                        g += 1
+            # double images at joints with box faces: across the polygon face, then the box
+            # plane (and the other way round at acute joints)
+            _box_joint_flags(x[i], near, k, box, box_joint, radius, faces, flags, planes)
+            for p in range(k):
+                for b in range(dim):
+                    if flags[b] == 0:
                         continue
-                    y = xg[g]
-                    R = vmap[g]
-                    for a in range(dim):
-                        y[a] = x[i, a]
-                        R[a, a] = 1.0
-                    _reflect(y, near[p], origin, normal)
-                    _reflect_map(R, near[p], normal)
-                    if q != p:
-                        _reflect(y, near[q], origin, normal)
-                        _reflect_map(R, near[q], normal)
-                    cg = 0.0
-                    for a in range(dim):
-                        cg += rho0g[a] * (y[a] - x[i, a])
-                    src[g] = i
-                    c[g] = cg
-                    g += 1
+                    for order in range(box_joint[near[p], b, flags[b] - 1]):
+                        _image_start(x[i], xg[g], vmap[g])
+                        if order == 0:
+                            _reflect_face(xg[g], vmap[g], near[p], origin, normal)
+                        _reflect_plane(xg[g], vmap[g], b, planes[b])
+                        if order == 1:
+                            _reflect_face(xg[g], vmap[g], near[p], origin, normal)
+                        src[g] = i
+                        c[g] = _pressure_offset(rho0g, xg[g], x[i])
+                        g += 1
     return xg, src, vmap, c
 
 
@@ -422,6 +496,10 @@ class WallSet:
             self.has_hi = self.has_lo.copy()
             if tank.open_top:
                 self.has_hi[dimension - 1] = False
+            self._box = (self.lower, self.upper, self.has_lo, self.has_hi)
+        else:
+            none = np.zeros(dimension, dtype=np.bool_)
+            self._box = (np.zeros(dimension), np.zeros(dimension), none, none)
         self._build_faces(params.walls, x_fluid, params.dx)
 
     def _build_faces(self, walls, x_fluid, dx):
@@ -459,13 +537,15 @@ class WallSet:
             self.edge_q[f, :ne[f]] = eq[f]
             self.edge_m[f, :ne[f]] = em[f]
         self.n_edges = np.array(ne, dtype=np.int64)
-        # concave joints that get the double image: faces sharing a vertex, each in front of
+        # concave joints that get double images: faces sharing a vertex, each in front of
         # the other (any walls), at an interior angle of 90 degrees or less (the normals, into
-        # the fluid, at 90 degrees or more).  The double image is the source turned about the
-        # joint by twice the angle between the faces: behind the walls for such joints, but
-        # inside the fluid at an obtuse one (the toe of a 25-degree beach turned it 50 degrees,
-        # into the fluid; the dam break run up that beach gained 22 % in mechanical energy)
-        self.concave = np.zeros((nf, nf), dtype=np.bool_)
+        # the fluid, at 90 degrees or more).  concave[a, b] is the number of double images: 1
+        # at a right angle, 2 at an acute joint (the source turned both ways about the joint by
+        # twice the angle between the faces; the two coincide at a right angle).  They lie
+        # behind the walls for such joints, but inside the fluid at an obtuse one (the toe of a
+        # 25-degree beach turned the source 50 degrees, into the fluid; the dam break run up
+        # that beach gained 22 % in mechanical energy)
+        self.concave = np.zeros((nf, nf), dtype=np.int64)
         for a in range(nf):
             for b in range(nf):
                 if a == b:
@@ -474,8 +554,29 @@ class WallSet:
                 vb = self.edge_q[b, :ne[b]]
                 shared = np.min(np.linalg.norm(va[:, None] - vb[None], axis=2)) < 1e-9 * (1 + dx)
                 front = np.dot(self.face_origin[b] - self.face_origin[a], self.face_normal[a]) > 0
-                closed = np.dot(self.face_normal[a], self.face_normal[b]) <= 1e-9
-                self.concave[a, b] = shared and front and closed
+                cos = np.dot(self.face_normal[a], self.face_normal[b])
+                if shared and front and cos <= 1e-9:
+                    self.concave[a, b] = 2 if cos < -1e-9 else 1
+        # the same for a polygon face and a box face (the side walls of a 3D beach slope, the
+        # floor at the foot of an obstacle): the face touches the box plane, lies in front of
+        # it, and their normals are at 90 degrees or more.  Without it the quarter of the
+        # support beyond such a joint was empty: in the 3D beach run particles were pulled
+        # into the corner and 3.4 per step per side wall had to be put back by the safety net,
+        # none without the slope
+        self.box_joint = np.zeros((nf, dim, 2), dtype=np.int64)
+        if not self.has_box:
+            return
+        for f in range(nf):
+            verts = self.edge_q[f, :ne[f]]
+            for a in range(dim):
+                for side, plane, inward, present in ((0, self.lower[a], 1.0, self.has_lo[a]),
+                                                     (1, self.upper[a], -1.0, self.has_hi[a])):
+                    touches = np.min(np.abs(verts[:, a] - plane)) < 1e-9 * (1 + dx)
+                    front = inward * (self.face_origin[f, a] - plane) > 0.0
+                    closed = inward * self.face_normal[f, a] <= 1e-9
+                    acute = inward * self.face_normal[f, a] < -1e-9
+                    joint = present and touches and front and closed
+                    self.box_joint[f, a, side] = (2 if acute else 1) if joint else 0
 
     @property
     def n_faces(self):
@@ -499,7 +600,8 @@ class WallSet:
             parts.append(face_ghosts(x, self.face_origin, self.face_normal, self.edge_q,
                                      self.edge_m, self.n_edges, self.concave, self.radius,
                                      self.tol, self.rho0g,
-                                     max(min(len(x), 16 * numba.get_num_threads()), 1)))
+                                     max(min(len(x), 16 * numba.get_num_threads()), 1),
+                                     self._box, self.box_joint))
         if not parts:
             d = self.dim
             return Ghosts(np.empty((0, d)), np.empty(0, np.int64), np.empty((0, d, d)), np.empty(0),

@@ -164,24 +164,59 @@ def test_dam_break_runs_up_a_beach_without_gaining_energy():
     test_a_particle_riding_a_film_is_free_surface); later, t* = 12-14, the backwash meeting
     the wave reflected from the left wall kicks floor particles (10-20 kPa), the chaotic
     phase of test_coarse_dam_break_survives_the_wall_impact, so the run stops at t* = 9."""
-    slope = np.tan(np.radians(25.0))
-    params = FluidParams(dx=0.025, tank=TankParams(lower=(0.0, 0.0), upper=(2.0, 1.0)),
-                         walls=(WallParams(points=((0.5, 0.0), (2.0, 1.5 * slope))),),
-                         blocks=(BlockParams(lower=(0.0, 0.0), upper=(L, H)),))
-    s = FluidSolver(params=params, dimension=2, gravity=(0.0, -G), dt=1e-3)
-    tref = np.sqrt(2 * G / L)
-    e0 = s.monitor("mechanical_energy")
-    t, gain, runup = [], [], 0.0
-    while s.time * tref < 9.0:
-        s.advance()
-        t.append(s.time * tref)
-        gain.append(s.monitor("mechanical_energy") / e0 - 1.0)
-        x = s.x[:s.n_fluid]
-        assert np.all(x[:, 1] > (x[:, 0] - 0.5) * slope), "a particle went through the slope"
-        runup = max(runup, float(x[:, 1].max()))
-    t, gain = np.array(t), np.array(gain)
+    s, t, gain, runup = _beach_run(2, 9.0)
     late = gain[t >= 8.0].mean()      # single-step kicks (one particle, then the safety net)
     assert late < 0.08, late          # reach 8 %; the toe's images held 22 % from t* = 8.5
     assert gain.max() < 0.15, gain.max()
     assert runup > H                  # the bore climbed the beach above the column's height
+    assert s.monitor("particles_outside") == 0
+
+
+def _beach_run(dim, t_end, width=0.1):
+    """The beach of the test above (2D), or its 3D form: the same section extruded by
+    ``width`` between free-slip side walls, the slope a quad.  Returns the solver, the times
+    t*, the mechanical energy gains and the highest point reached."""
+    slope = np.tan(np.radians(25.0))
+    if dim == 2:
+        tank = TankParams(lower=(0.0, 0.0), upper=(2.0, 1.0))
+        walls = (WallParams(points=((0.5, 0.0), (2.0, 1.5 * slope))),)
+        block = BlockParams(lower=(0.0, 0.0), upper=(L, H))
+    else:
+        tank = TankParams(lower=(0.0, 0.0, 0.0), upper=(2.0, width, 1.0))
+        walls = (WallParams(points=((0.5, 0.0, 0.0), (2.0, 0.0, 1.5 * slope),
+                                    (2.0, width, 1.5 * slope), (0.5, width, 0.0))),)
+        block = BlockParams(lower=(0.0, 0.0, 0.0), upper=(L, width, H))
+    params = FluidParams(dx=0.025, tank=tank, walls=walls, blocks=(block,))
+    g = (0.0,) * (dim - 1) + (-G,)
+    s = FluidSolver(params=params, dimension=dim, gravity=g, dt=1e-3)
+    tref = np.sqrt(2 * G / L)
+    e0 = s.monitor("mechanical_energy")
+    t, gain, runup = [], [], 0.0
+    while s.time * tref < t_end:
+        s.advance()
+        t.append(s.time * tref)
+        gain.append(s.monitor("mechanical_energy") / e0 - 1.0)
+        x = s.x[:s.n_fluid]
+        assert np.all(x[:, -1] > (x[:, 0] - 0.5) * slope), "a particle went through the slope"
+        runup = max(runup, float(x[:, -1].max()))
+    return s, np.array(t), np.array(gain), runup
+
+
+def test_3d_beach_between_side_walls_runs_up_as_the_2d_beach():
+    """The beach in 3D, four particles wide between free-slip side walls, whose mirror images
+    make it the 2D flow: the bore climbs within 10 % of the 2D run-up (0.66 m against 0.70 m)
+    by t* = 8, before the backwash hits the left wall (t* 8.3-8.6: the impact phase of the
+    tests above, with 10-12 kPa at the wall and the energy up 15 % by t* = 9).  Mean energy
+    gain over t* 7-8 4.5 %, largest 6.4 %; the safety net puts back 13 particles per step.
+    Before the slope's joints with the side walls had their double images, the quarter of
+    the support beyond them was empty: particles were pulled into those corners, the safety
+    net put back 53 per step (26 of them at the side walls, none without the slope) and the
+    run-up fell 19 % short of the 2D one."""
+    s, t, gain, runup = _beach_run(3, 8.0)
+    _, _, _, runup_2d = _beach_run(2, 8.0)
+    assert abs(runup / runup_2d - 1.0) < 0.10, (runup, runup_2d)
+    late = gain[t >= 7.0].mean()
+    assert late < 0.08, late
+    assert gain.max() < 0.12, gain.max()
+    assert s.monitor("wall_clamps") / s.step_index < 25.0, s.monitor("wall_clamps")
     assert s.monitor("particles_outside") == 0

@@ -256,6 +256,29 @@ def test_joint_images_stay_behind_the_walls():
     assert len(toe.src) == 2
 
 
+def test_an_acute_joint_has_both_double_images():
+    """A 60-degree wedge: a particle at angle alpha from one wall has the single images at
+    -alpha and 120 - alpha and both double images, the particle turned by +-120 degrees about
+    the joint (at 120 + alpha and alpha - 120); the exact image system of this wedge has one
+    more (at 240 - alpha), so acute joints stay approximate.  With one double image only,
+    the 3D beach with an oblique toe had 22 particles per step put back by the safety net at
+    its acute (50-degree) side-wall joint, 10 with both."""
+    c60, s60 = np.cos(np.radians(60.0)), np.sin(np.radians(60.0))
+    pts = ((0.3, 0.0), (0.0, 0.0), (0.3 * c60, 0.3 * s60))
+    P = _params(tank=None, walls=(WallParams(points=pts),),
+                blocks=(BlockParams(lower=(0.0, 0.0), upper=(0.1, 0.01)),))
+    r, alpha = 0.01, np.radians(20.0)
+    walls = WallSet(params=P, dimension=2, radius=0.03, gravity=G,
+                    x_fluid=np.array([[0.1, 0.02], [0.12, 0.03]]))
+    g = walls.ghosts(np.array([[r * np.cos(alpha), r * np.sin(alpha)]]))
+    angles = np.sort(np.degrees(np.arctan2(g.x[:, 1], g.x[:, 0])))
+    assert np.allclose(np.linalg.norm(g.x, axis=1), r)
+    assert np.allclose(angles, [-100.0, -20.0, 100.0, 140.0]), angles
+    pairs = walls.ghosts(np.array([[0.1, 0.02], [0.005, 0.001]]))   # none in the wedge
+    phi = np.degrees(np.arctan2(pairs.x[:, 1], pairs.x[:, 0]))
+    assert not np.any((phi > 1e-9) & (phi < 60.0 - 1e-9)), pairs.x
+
+
 def test_box_floor_under_a_beach_slope_has_no_images():
     """A beach slope declared as a polygon wall on the floor of a box tank: the floor under
     the slope is hidden from the fluid, so the ghosts must be those of the same boundary
@@ -282,10 +305,40 @@ def test_box_floor_under_a_beach_slope_has_no_images():
     assert np.allclose(a.x[ka][sa], b.x[kb][sb]) and np.allclose(a.c[ka][sa], b.c[kb][sb])
 
 
+def test_an_obstacle_on_the_box_floor_has_the_image_system_of_one_polyline():
+    """A block on the floor of a box tank (a bore hitting a building), declared as a polyline
+    standing on the box floor: its walls meet the floor at right-angle concave joints, which
+    need the double image (the particle turned 180 degrees about the joint), as the box's own
+    corners and a polyline's joints have it.  So the ghosts must be those of the same boundary
+    declared as one polyline.  Before, a polygon face and a box face made no joint: a quarter
+    of the support beyond it was empty."""
+    rng = np.random.default_rng(4)
+    x = np.column_stack([rng.uniform(0.0, 1.0, 4000), rng.uniform(0.0, 0.3, 4000)])
+    solid = (x[:, 0] > 0.498) & (x[:, 0] < 0.602) & (x[:, 1] < 0.102)
+    x = x[~solid & (x[:, 0] > 0.002) & (x[:, 0] < 0.998) & (x[:, 1] > 0.002)]
+    block = ((0.5, 0.0), (0.5, 0.1), (0.6, 0.1), (0.6, 0.0))
+    box = _params(tank=TankParams(lower=(0.0, 0.0), upper=(1.0, 0.6)),
+                  walls=(WallParams(points=block),))
+    poly = _params(tank=None, walls=(WallParams(points=((0.0, 0.6), (0.0, 0.0)) + block
+                                                + ((1.0, 0.0), (1.0, 0.6))),))
+    a = WallSet(params=box, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
+    b = WallSet(params=poly, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
+    key = lambda g: np.lexsort((g.x[:, 1], g.x[:, 0], g.src))
+    sa, sb = key(a), key(b)
+    assert len(a.src) == len(b.src)
+    assert np.array_equal(a.src[sa], b.src[sb])
+    assert np.allclose(a.x[sa], b.x[sb]) and np.allclose(a.c[sa], b.c[sb])
+    assert np.allclose(a.vmap[sa], b.vmap[sb])
+    foot = WallSet(params=box, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(
+        np.array([[0.49, 0.02]]))
+    assert any(np.allclose(y, (0.51, -0.02)) for y in foot.x)       # the double image
+
+
 def test_box_floor_under_a_3d_beach_slope_has_no_images():
     """The 3D form of the beach: a box tank (0.2 x 0.1 x 0.3 m, open top) with an inclined
     quad from the toe line x = 0.1 up to the right wall.  Particles above the slope near the
-    toe get no image across the hidden floor, and no ghost lies in the fluid."""
+    toe get no image across the hidden floor, no ghost lies in the fluid, and the joints of
+    the slope with the side walls have the double image."""
     slope = np.tan(np.radians(25.0))
     zr = 0.1 * slope
     quad = ((0.1, 0.0, 0.0), (0.2, 0.0, zr), (0.2, 0.1, zr), (0.1, 0.1, 0.0))
@@ -308,6 +361,14 @@ def test_box_floor_under_a_3d_beach_slope_has_no_images():
     floor_image = np.isclose(gp.x[:, 2], -0.01) & np.isclose(gp.x[:, 0], 0.105)
     assert not floor_image.any()
     assert len(gp.src) >= 1
+    # the slope meets the side wall y = 0 at a right angle: a particle near both has the
+    # double image (across the slope, then the side wall), as at a box edge
+    n = np.array([-slope, 0.0, 1.0]) / np.hypot(slope, 1.0)
+    q = np.array([0.15, 0.01, 0.05 * slope]) + 0.01 * n
+    images = walls.ghosts(q[None]).x
+    double = q - 0.02 * n
+    double[1] = -q[1]
+    assert len(images) == 3 and any(np.allclose(y, double) for y in images), images
 
 
 # ----------------------------------------------------------------------------- bad input
