@@ -700,3 +700,75 @@ def near_surface(nl, surface):
     if surface.shape[0] == nl.n_query:     # every particle is a query row: symmetric pairs
         return _near_surface_scatter(nl.ptr, nl.idx, surface)
     return _near_surface(nl.ptr, nl.idx, surface)
+
+
+@njit(cache=True, inline="always")
+def _umbrella_row(i, ptr, idx, x, box, gf, vol, L, hm, dim):
+    """The scan of Marrone et al. 2010 for row i: True when no neighbour (ghosts included)
+    lies in the umbrella above i, the region around T = x_i + hm n_i, n_i = -L_i sum_j V_j gw_ij
+    / |...| (the normal out of the fluid): a far neighbour (|x_ij| >= sqrt(2) hm) within hm of
+    T, or a near one with |n . (x_j - T)| + |(x_j - T) across n| < hm.  A particle whose support
+    is symmetric (|n| undefined) is not surface."""
+    c0 = c1 = c2 = 0.0
+    for p in range(ptr[i], ptr[i + 1]):
+        d = pair_vector(x, box, i, idx[p], dim)
+        vf = vol[idx[p]] * gf[p]
+        c0 += vf * d[0]
+        c1 += vf * d[1]
+        c2 += vf * d[2]
+    n0 = n1 = n2 = 0.0
+    for a in range(dim):
+        s = -(L[i, a, 0] * c0 + L[i, a, 1] * c1 + (L[i, a, 2] * c2 if dim == 3 else 0.0))
+        if a == 0:
+            n0 = s
+        elif a == 1:
+            n1 = s
+        else:
+            n2 = s
+    norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if not norm > 0.0:
+        return False
+    n0 /= norm
+    n1 /= norm
+    n2 /= norm
+    far2 = 2.0 * hm * hm
+    for p in range(ptr[i], ptr[i + 1]):
+        d = pair_vector(x, box, i, idx[p], dim)
+        t0 = d[0] - hm * n0          # x_j - T
+        t1 = d[1] - hm * n1
+        t2 = d[2] - hm * n2
+        along = t0 * n0 + t1 * n1 + t2 * n2
+        across2 = max(t0 * t0 + t1 * t1 + t2 * t2 - along * along, 0.0)
+        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= far2:
+            if t0 * t0 + t1 * t1 + t2 * t2 < hm * hm:
+                return False
+        elif abs(along) + np.sqrt(across2) < hm:
+            return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def _umbrella_rows(ptr, idx, x, box, gf, vol, L, hm, candidates):
+    n = candidates.shape[0]
+    dim = x.shape[1]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in prange(n):
+        if candidates[i]:
+            if dim == 2:
+                out[i] = _umbrella_row(i, ptr, idx, x, box, gf, vol, L, hm, 2)
+            else:
+                out[i] = _umbrella_row(i, ptr, idx, x, box, gf, vol, L, hm, 3)
+    return out
+
+
+def umbrella_surface(nl, gw, vol, L, candidates, hm):
+    """Free-surface particles among ``candidates`` by the umbrella scan of Marrone et al. 2010
+    (Fast free-surface detection and level-set function definition in SPH solvers, J. Comput.
+    Phys. 229): the region of radius ``hm`` beyond the particle along its normal holds no
+    neighbour, ghosts included (so a wall is no void).  It catches the top particle of a jet
+    falling into a corner, whose number density and lambda_min (0.57-0.68) the wall images
+    lift above the thresholds: as an interior particle it took the impact pressure and its
+    one-sided gradient drove it on into the corner, 17 -> 184 kPa in 10 steps (the coarse dam
+    break's late impacts; see solver.UMBRELLA_EIGENVALUE).  Only the candidate rows are read."""
+    return _umbrella_rows(*_pass_args(nl, gw), vol, L, float(hm),
+                          np.ascontiguousarray(candidates, dtype=np.bool_))

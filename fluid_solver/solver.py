@@ -5,7 +5,8 @@ One ``advance()`` (METHOD.md sections 1 and 3; with solid particles it is PMS st
  1. walls -> mirror ghosts of all real particles (eqs 12-14); one neighbour search
  2. kernel gradients, correction matrices L (eq 6), number density, free surface (number density
     below fluid.surface_threshold, or lambda_min of the moment matrix below SPARSE_EIGENVALUE,
-    or every real neighbour free surface: operators.film_particles), Laplacian weights
+    or below UMBRELLA_EIGENVALUE with an empty umbrella: operators.umbrella_surface, or every
+    real neighbour free surface: operators.film_particles), Laplacian weights
  3. viscous term nu <lap v> for all particles (PMS step 1); predictor v* (eq 2) for fluid only
  4. PPE (eq 4) for all particles (solids as fluid, PMS step 3), p = 0 on the free surface;
     negative pressures are clipped to 0 (fluid.clip_negative_pressure, with a free surface)
@@ -36,7 +37,7 @@ from .kernel import kernel_code, support_radius
 from .laplacian import LAPLACIAN_MODELS, laplacian_code, laplacian_weights
 from .neighbours import build_neighbours, cell_sort_order
 from .operators import (divergence, film_particles, free_surface, gradient, near_surface,
-                        pair_geometry, reference_number_density)
+                        pair_geometry, reference_number_density, umbrella_surface)
 from .particles import build_lattice
 from .ppe import assemble_ppe, floating_islands
 from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
@@ -62,6 +63,10 @@ ISLAND_SIZE = 20
 #: 40-180 kPa, which shot a floor particle of the K&O dam break from 2 to 13.5 m/s (morris,
 #: t* = 9.4)
 SPARSE_EIGENVALUE = 0.55
+#: particles that are not free surface by number density or SPARSE_EIGENVALUE but have
+#: lambda_min below this get the umbrella scan (operators.umbrella_surface; Marrone et al. 2010
+#: scan the band 0.2-0.75 of the same eigenvalue)
+UMBRELLA_EIGENVALUE = 0.75
 #: splashes may rise at this many times the flow speed scale (see FluidSolver._domain_box)
 SPLASH_SPEED_FACTOR = 2.0
 #: particles with lambda_min below this (splashes, lone particles, one-layer films) are not
@@ -347,6 +352,9 @@ class FluidSolver:
         if P.free_surface:
             surface = free_surface(nd, reference=self.n_ref, threshold=P.surface_threshold,
                                    sparse_eigenvalue=lam, sparse_threshold=SPARSE_EIGENVALUE)
+            # one-sided supports that the wall images fill up: the umbrella scan decides
+            surface |= umbrella_surface(nl, gw, vol_all, L, ~surface & (lam < UMBRELLA_EIGENVALUE),
+                                        self.radius / 3.0)
         else:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
