@@ -214,6 +214,16 @@ def test_box_corner_images_and_maps():
         assert np.allclose(np.diag(g.vmap[k]), np.where(flip, -1.0, 1.0))
 
 
+def _assert_same_ghosts(a, b):
+    """Two ghost sets hold the same images (in any order): sources, positions, offsets, maps."""
+    key = lambda g: np.lexsort((g.x[:, 1], g.x[:, 0], g.src))
+    ka, kb = key(a), key(b)
+    assert len(a.src) == len(b.src)
+    assert np.array_equal(a.src[ka], b.src[kb])
+    assert np.allclose(a.x[ka], b.x[kb]) and np.allclose(a.c[ka], b.c[kb])
+    assert np.allclose(a.vmap[ka], b.vmap[kb])
+
+
 def test_polygon_walls_reproduce_the_box_tank():
     """An open-top polyline along the tank walls gives the same ghosts as the box tank."""
     rng = np.random.default_rng(0)
@@ -222,13 +232,7 @@ def test_polygon_walls_reproduce_the_box_tank():
     poly_params = _params(tank=None, walls=(WallParams(points=((0.0, 0.3), (0.0, 0.0), (0.1, 0.0),
                                                                (0.1, 0.3))),))
     poly = WallSet(params=poly_params, dimension=2, radius=0.03, gravity=G, x_fluid=x)
-    a, b = box.ghosts(x), poly.ghosts(x)
-    key = lambda g: np.lexsort((g.x[:, 1], g.x[:, 0], g.src))
-    ka, kb = key(a), key(b)
-    assert len(a.src) == len(b.src)
-    assert np.array_equal(a.src[ka], b.src[kb])
-    assert np.allclose(a.x[ka], b.x[kb]) and np.allclose(a.c[ka], b.c[kb])
-    assert np.allclose(a.vmap[ka], b.vmap[kb])
+    _assert_same_ghosts(box.ghosts(x), poly.ghosts(x))
 
 
 def test_joint_images_stay_behind_the_walls():
@@ -321,14 +325,10 @@ def test_an_obstacle_on_the_box_floor_has_the_image_system_of_one_polyline():
                   walls=(WallParams(points=block),))
     poly = _params(tank=None, walls=(WallParams(points=((0.0, 0.6), (0.0, 0.0)) + block
                                                 + ((1.0, 0.0), (1.0, 0.6))),))
-    a = WallSet(params=box, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
-    b = WallSet(params=poly, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(x)
-    key = lambda g: np.lexsort((g.x[:, 1], g.x[:, 0], g.src))
-    sa, sb = key(a), key(b)
-    assert len(a.src) == len(b.src)
-    assert np.array_equal(a.src[sa], b.src[sb])
-    assert np.allclose(a.x[sa], b.x[sb]) and np.allclose(a.c[sa], b.c[sb])
-    assert np.allclose(a.vmap[sa], b.vmap[sb])
+    _assert_same_ghosts(WallSet(params=box, dimension=2, radius=0.03, gravity=G,
+                                x_fluid=x).ghosts(x),
+                        WallSet(params=poly, dimension=2, radius=0.03, gravity=G,
+                                x_fluid=x).ghosts(x))
     foot = WallSet(params=box, dimension=2, radius=0.03, gravity=G, x_fluid=x).ghosts(
         np.array([[0.49, 0.02]]))
     assert any(np.allclose(y, (0.51, -0.02)) for y in foot.x)       # the double image
