@@ -716,15 +716,9 @@ def _umbrella_row(i, ptr, idx, x, box, gf, vol, L, hm, dim):
         c0 += vf * d[0]
         c1 += vf * d[1]
         c2 += vf * d[2]
-    n0 = n1 = n2 = 0.0
-    for a in range(dim):
-        s = -(L[i, a, 0] * c0 + L[i, a, 1] * c1 + (L[i, a, 2] * c2 if dim == 3 else 0.0))
-        if a == 0:
-            n0 = s
-        elif a == 1:
-            n1 = s
-        else:
-            n2 = s
+    n0 = -(L[i, 0, 0] * c0 + L[i, 0, 1] * c1 + (L[i, 0, 2] * c2 if dim == 3 else 0.0))
+    n1 = -(L[i, 1, 0] * c0 + L[i, 1, 1] * c1 + (L[i, 1, 2] * c2 if dim == 3 else 0.0))
+    n2 = -(L[i, 2, 0] * c0 + L[i, 2, 1] * c1 + L[i, 2, 2] * c2) if dim == 3 else 0.0
     norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     if not norm > 0.0:
         return False

@@ -352,9 +352,10 @@ class FluidSolver:
         if P.free_surface:
             surface = free_surface(nd, reference=self.n_ref, threshold=P.surface_threshold,
                                    sparse_eigenvalue=lam, sparse_threshold=SPARSE_EIGENVALUE)
-            # one-sided supports that the wall images fill up: the umbrella scan decides
-            surface |= umbrella_surface(nl, gw, vol_all, L, ~surface & (lam < UMBRELLA_EIGENVALUE),
-                                        self.radius / 3.0)
+            # one-sided supports that the wall images fill up: the umbrella scan decides, with
+            # Marrone's h for a kernel of support 3 h (dx at h/dx = 1.5)
+            scan = ~surface & (lam < UMBRELLA_EIGENVALUE)
+            surface |= umbrella_surface(nl, gw, vol_all, L, scan, self.radius / 3.0)
         else:
             surface = np.zeros(n, dtype=bool)
         near = near_surface(nl, surface)
