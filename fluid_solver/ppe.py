@@ -106,20 +106,6 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
         fine=(fptr, fidx, fdat, dinv), stats=(diag, rowsum, strong[:indptr[-1]]), degenerate=deg)
 
 
-def weakly_coupled(stats, limit):
-    """Mask of the unknowns whose couplings to other unknowns sum to less than ``limit`` x the
-    diagonal, from the assembly's ``stats`` (|diagonal|, row sum): the rest of the diagonal ties
-    the row to Dirichlet (free-surface) particles, so its pressure answers its own source
-    alone, p_i ~ -b_i / |a_ii| (operators.film_particles takes the rows of no coupling at all
-    before the assembly).  Such rows sit in films one or two particles thick; in the coarse dam
-    break up a beach one of them, 0.9 dx above the wall-clearance layer, took 15-19 kPa and was
-    driven into the slope at 3.3 m/s, and the run gained 11-12 % in energy by t sqrt(2g/L) = 9
-    (dt 0.95e-3; 2.0-2.8 % with these rows at p = 0).  About one row per step at H/dx = 12,
-    0.3-0.6 at 24-48."""
-    adiag, rowsum = stats[0], stats[1]
-    return rowsum + adiag < limit * adiag
-
-
 #: floating_islands takes components over the couplings above this fraction of the diagonal
 ISLAND_STRENGTH = 1e-3
 #: a PPE row whose weights outside its own mirror images sum to at most this fraction of the

@@ -6,8 +6,7 @@ One ``advance()`` (METHOD.md sections 1 and 3; with solid particles it is PMS st
  2. kernel gradients, correction matrices L (eq 6), number density, free surface (number density
     below fluid.surface_threshold, or lambda_min of the moment matrix below SPARSE_EIGENVALUE,
     or below UMBRELLA_EIGENVALUE with an empty umbrella: operators.umbrella_surface, or every
-    real neighbour free surface: operators.film_particles), Laplacian weights; after the PPE
-    assembly, rows tied almost only to the free surface are p = 0 too (WEAK_COUPLING)
+    real neighbour free surface: operators.film_particles), Laplacian weights
  3. viscous term nu <lap v> for all particles (PMS step 1); predictor v* (eq 2) for fluid only
  4. PPE (eq 4) for all particles (solids as fluid, PMS step 3), p = 0 on the free surface;
     negative pressures are clipped to 0 (fluid.clip_negative_pressure, with a free surface)
@@ -40,7 +39,7 @@ from .neighbours import build_neighbours, cell_sort_order
 from .operators import (divergence, film_particles, free_surface, gradient, near_surface,
                         pair_geometry, reference_number_density, umbrella_surface)
 from .particles import build_lattice
-from .ppe import assemble_ppe, floating_islands, weakly_coupled
+from .ppe import assemble_ppe, floating_islands
 from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
 from .shifting import ops_shift_corrected
 from .solids import (VOLUME_PAIR_SKIN, SameMemberPairs, SolidParticles, overlapping_fluid,
@@ -68,9 +67,6 @@ SPARSE_EIGENVALUE = 0.55
 #: lambda_min below this get the umbrella scan (operators.umbrella_surface; Marrone et al. 2010
 #: scan the band 0.2-0.75 of the same eigenvalue)
 UMBRELLA_EIGENVALUE = 0.75
-#: a PPE row whose couplings to other unknowns carry less than this fraction of its diagonal
-#: (the rest ties it to free-surface particles) becomes p = 0 (ppe.weakly_coupled)
-WEAK_COUPLING = 0.2
 #: splashes may rise at this many times the flow speed scale (see FluidSolver._domain_box)
 SPLASH_SPEED_FACTOR = 2.0
 #: particles with lambda_min below this (splashes, lone particles, one-layer films) are not
@@ -393,8 +389,6 @@ class FluidSolver:
             dirichlet[rows[extras.degenerate]] = True   # their rows read p = 0 already
             floating, closed = floating_islands(indptr, indices, data, rows, n, ISLAND_SIZE,
                                                 stats=extras.stats, fine=extras.fine)
-            if attempt == 0:        # rows held up by the free surface alone: p = 0 as well
-                floating[rows[weakly_coupled(extras.stats, WEAK_COUPLING)]] = True
             if not floating.any():
                 break
             dirichlet |= floating

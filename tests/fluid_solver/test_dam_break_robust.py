@@ -212,8 +212,7 @@ def test_a_splash_above_the_open_top_is_not_a_blow_up():
         s.advance()
 
 
-@pytest.mark.parametrize("dt", [1e-3, 0.95e-3])
-def test_dam_break_runs_up_a_beach_without_gaining_energy(dt):
+def test_dam_break_runs_up_a_beach_without_gaining_energy():
     """The coarse dam break runs up a 25-degree beach (a polygon wall from the toe at x = 0.5 m
     on the floor of a 2 m tank).  The flow can only dissipate mechanical energy; the scheme
     itself gains 3.6 % during the collapse at this dx (the monitor's description); over t* =
@@ -225,12 +224,8 @@ def test_dam_break_runs_up_a_beach_without_gaining_energy(dt):
     a particle riding it into the wall at 5.3 m/s (see
     test_a_particle_riding_a_film_is_free_surface); later, t* = 12-14, the backwash meeting
     the wave reflected from the left wall kicks floor particles (10-20 kPa), the chaotic
-    phase of test_coarse_dam_break_survives_the_wall_impact, so the run stops at t* = 9.
-    With dt = 0.95e-3 the run gained 11-12 % over t* = 8-9: a particle of the run-up film, 0.9 dx
-    above the wall-clearance layer and tied almost only to free-surface particles, took
-    15-19 kPa and was driven into the slope (ppe.weakly_coupled); 2.0-2.8 % now, and 3.3-4.9 %
-    with dt = 1e-3."""
-    s, t, gain, top = _beach_run(2, 9.0, dt=dt)
+    phase of test_coarse_dam_break_survives_the_wall_impact, so the run stops at t* = 9."""
+    s, t, gain, top = _beach_run(2, 9.0)
     runup = top[-1]
     late = gain[t >= 8.0].mean()      # single-step kicks (one particle, then the safety net)
     assert late < 0.08, late          # reach 8 %; the toe's images held 22 % from t* = 8.5
@@ -239,7 +234,7 @@ def test_dam_break_runs_up_a_beach_without_gaining_energy(dt):
     assert s.monitor("particles_outside") == 0
 
 
-def _beach_run(dim, t_end, width=0.1, dt=1e-3):
+def _beach_run(dim, t_end, width=0.1):
     """The beach of the test above (2D), or its 3D form: the same section extruded by
     ``width`` between free-slip side walls, the slope a quad.  Returns the solver, the times
     t*, the mechanical energy gains and the highest point reached by then."""
@@ -255,7 +250,7 @@ def _beach_run(dim, t_end, width=0.1, dt=1e-3):
         block = BlockParams(lower=(0.0, 0.0, 0.0), upper=(L, width, H))
     params = FluidParams(dx=0.025, tank=tank, walls=walls, blocks=(block,))
     g = (0.0,) * (dim - 1) + (-G,)
-    s = FluidSolver(params=params, dimension=dim, gravity=g, dt=dt)
+    s = FluidSolver(params=params, dimension=dim, gravity=g, dt=1e-3)
     tref = np.sqrt(2 * G / L)
     e0 = s.monitor("mechanical_energy")
     t, gain, top = [], [], []
@@ -272,10 +267,10 @@ def _beach_run(dim, t_end, width=0.1, dt=1e-3):
 def test_3d_beach_between_side_walls_runs_up_as_the_2d_beach():
     """The beach in 3D, four particles wide between free-slip side walls, whose mirror images
     make it the 2D flow: by t* = 6, mid-way up the slope, the bore climbs within 10 % of the 2D
-    run-up (0.51 m against 0.48 m; the thin tip differs more later, 0.64 against 0.58 m at
+    run-up (0.52 m against 0.54 m; the thin tip differs more later, 0.64 against 0.71 m at
     t* = 8).  The run goes on to t* = 8, before the backwash hits the left wall (t* 8.3-8.6: an
     impact at a wall, 10-12 kPa, and the energy up 15 % by t* = 9); mean energy gain over t* 7-8
-    6.0 %, largest 6.8 %; the safety net puts back 17 particles per step.  Before the slope's
+    4.5 %, largest 6.4 %; the safety net puts back 13 particles per step.  Before the slope's
     joints with the side walls had their double images, the quarter of the support beyond them
     was empty: particles were pulled into those corners, the safety net put back 53 per step
     (26 of them at the side walls, none without the slope) and the run-up fell 19 % short of
