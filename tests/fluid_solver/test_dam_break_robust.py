@@ -270,7 +270,7 @@ def test_3d_beach_between_side_walls_runs_up_as_the_2d_beach():
     run-up (0.52 m against 0.54 m; the thin tip differs more later, 0.64 against 0.71 m at
     t* = 8).  The run goes on to t* = 8, before the backwash hits the left wall (t* 8.3-8.6: an
     impact at a wall, 10-12 kPa, and the energy up 15 % by t* = 9); mean energy gain over t* 7-8
-    4.5 %, largest 6.4 %; the safety net puts back 13 particles per step.  Before the slope's
+    2.5 %, largest 6.1 %; the safety net puts back 17 particles per step.  Before the slope's
     joints with the side walls had their double images, the quarter of the support beyond them
     was empty: particles were pulled into those corners, the safety net put back 53 per step
     (26 of them at the side walls, none without the slope) and the run-up fell 19 % short of
