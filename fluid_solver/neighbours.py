@@ -22,8 +22,8 @@ least twice the search radius (otherwise the minimum image is ambiguous).
 Algorithm: counting sort of the particles into cells of edge >= radius / 2; per query particle,
 the number of candidates in its 5^dim cell block (an exact bound on its neighbours); one
 branch-free distance pass over the candidates (read contiguously from cell-sorted positions)
-that records the hits in a scratch buffer; a pass that compacts them into idx.  Each distance is
-tested once.  Sorting the particle arrays with ``cell_sort_order`` every few steps roughly
+that writes the hits of each thread's chunk of rows one after the other; the chunks are then
+moved together into the CSR list.  Each distance is tested once.  Sorting the particle arrays with ``cell_sort_order`` every few steps roughly
 halves the build time in 3D (better locality of the query rows).
 """
 from __future__ import annotations
@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 from numba import njit, prange, types
 from numba.extending import overload
@@ -182,13 +183,13 @@ def _grid(x, radius, lower, upper, periodic, per_radius=1):
     return x, dim, lo, length, cell, nc, per
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _cell_of(x, lo, length, cell, nc, per, clip):
     """Cell coordinates (n, 3) of every row; returns (coords, first bad index or -1)."""
     n, dim = x.shape
     c = np.zeros((n, 3), dtype=np.int64)
-    bad = -1
-    for i in range(n):
+    badrow = np.zeros(n, dtype=np.bool_)
+    for i in prange(n):
         for a in range(dim):
             s = x[i, a] - lo[a]
             if per[a]:
@@ -196,16 +197,17 @@ def _cell_of(x, lo, length, cell, nc, per, clip):
             elif not (s >= 0.0 and s <= length[a]):   # also catches NaN
                 if clip and np.isfinite(s):
                     s = min(max(s, 0.0), length[a])
-                elif bad < 0:
-                    bad = i
-                    s = 0.0
                 else:
+                    badrow[i] = True
                     s = 0.0
             k = np.int64(s / cell[a])
             if k >= nc[a]:
                 k = nc[a] - 1
             c[i, a] = k
-    return c, bad
+    for i in range(n):
+        if badrow[i]:
+            return c, i
+    return c, -1
 
 
 @njit(cache=True)
@@ -225,6 +227,19 @@ def _bin(c, nc):
         order[fill[lin[i]]] = i
         fill[lin[i]] += 1
     return start, order
+
+
+@njit(cache=True, parallel=True)
+def _cell_ordered(x, order, xs, rank):
+    """xs: the rows of x in cell order (order[s] is the row at position s), padded to 3
+    columns; rank: the position of each row."""
+    dim = x.shape[1]
+    for s in prange(order.shape[0]):
+        i = order[s]
+        rank[i] = s
+        xs[s, 0] = x[i, 0]
+        xs[s, 1] = x[i, 1]
+        xs[s, 2] = x[i, 2] if dim == 3 else 0.0
 
 
 @njit(cache=True)
@@ -282,59 +297,83 @@ def _min_image(d, periodic, length):
 
 
 @njit(cache=True, parallel=True)
-def _scan(x3, xs, rank, c, nc, per, length, start, m, n_query, radius, cand_ptr, order, buf,
-          count):
-    """One distance test per candidate: the rows order[s] of the neighbours of query i (s their
-    positions in cell order) go to buf[cand_ptr[i]:], their number to count[i + 1]; order[s]
-    is read in the candidates' contiguous order here, where the gather pass read it at random
-    (3D 100k: 1-2 ms less per search).
+def _scan(xs, rank, c, nc, per, length, start, m, n_query, radius, cand_ptr, order, buf,
+          count, bounds):
+    """One distance test per candidate: the rows order[s] of the neighbours of the query
+    particles go to buf, their number per query i to count[i + 1]; order[s] is read in the
+    candidates' contiguous order here, where a gather pass would read it at random (3D 100k:
+    1-2 ms less per search).
 
-    x3: positions padded to 3 columns (row order); xs = x3[order] (cell order), so the
-    candidates of a run of cells along x are read contiguously; rank[i]: position of i in xs.
+    The queries come in the contiguous chunks bounds[q]:bounds[q + 1], one per thread; a
+    chunk's rows are written one after the other from buf[cand_ptr[bounds[q]]] on (the
+    candidates of the chunk's rows bound its hits), so that each chunk is a piece of the
+    final CSR list and build_neighbours only moves the chunks together (a pass copying
+    every row from a per-row slot took 15-17 ms per 3D 100k search, the move 2-4).
+
+    xs: the positions padded to 3 columns, in cell order (_cell_ordered), so the candidates
+    of a run of cells along x are read contiguously; rank[i]: the position of row i in xs.
     The loop body is branch-free (buf[k] is always written, k advances on a hit).
     """
     r2max = radius * radius
     anyper = per[0] or per[1] or per[2]
-    for i in prange(n_query):
-        si = rank[i]
-        xi0 = x3[i, 0]
-        xi1 = x3[i, 1]
-        xi2 = x3[i, 2]
-        la, ha, lb, hb, l1, n1, l2, n2 = _stencil(c[i], nc, per, m)
-        k = cand_ptr[i]
-        for a2 in range(n2):
-            c2 = (l2 + a2) % nc[2]
-            for a1 in range(n1):
-                row = (c2 * nc[1] + (l1 + a1) % nc[1]) * nc[0]
-                for run in range(2):
-                    if run == 0:
-                        s0, s1 = start[row + la], start[row + ha + 1]
-                    elif hb >= lb:
-                        s0, s1 = start[row + lb], start[row + hb + 1]
-                    else:
-                        break
-                    for s in range(s0, s1):
-                        d0 = xs[s, 0] - xi0
-                        d1 = xs[s, 1] - xi1
-                        d2 = xs[s, 2] - xi2
-                        if anyper:
-                            d0 = _min_image(d0, per[0], length[0])
-                            d1 = _min_image(d1, per[1], length[1])
-                            d2 = _min_image(d2, per[2], length[2])
-                        hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != si)
-                        buf[k] = order[s]
-                        k += 1 if hit else 0
-        count[i + 1] = k - cand_ptr[i]
+    for q in prange(bounds.shape[0] - 1):
+        k = cand_ptr[bounds[q]]
+        for i in range(bounds[q], bounds[q + 1]):
+            k = _scan_row(i, xs, rank, c, nc, per, length, start, m, r2max, anyper, order,
+                          buf, count, k)
+
+
+@njit(cache=True, inline="always")
+def _scan_row(i, xs, rank, c, nc, per, length, start, m, r2max, anyper, order, buf, count, k):
+    """The neighbours of query i into buf[k:] (see _scan); returns the position after them."""
+    si = rank[i]
+    xi0 = xs[si, 0]
+    xi1 = xs[si, 1]
+    xi2 = xs[si, 2]
+    la, ha, lb, hb, l1, n1, l2, n2 = _stencil(c[i], nc, per, m)
+    k0 = k
+    for a2 in range(n2):
+        c2 = (l2 + a2) % nc[2]
+        for a1 in range(n1):
+            row = (c2 * nc[1] + (l1 + a1) % nc[1]) * nc[0]
+            for run in range(2):
+                if run == 0:
+                    s0, s1 = start[row + la], start[row + ha + 1]
+                elif hb >= lb:
+                    s0, s1 = start[row + lb], start[row + hb + 1]
+                else:
+                    break
+                for s in range(s0, s1):
+                    d0 = xs[s, 0] - xi0
+                    d1 = xs[s, 1] - xi1
+                    d2 = xs[s, 2] - xi2
+                    if anyper:
+                        d0 = _min_image(d0, per[0], length[0])
+                        d1 = _min_image(d1, per[1], length[1])
+                        d2 = _min_image(d2, per[2], length[2])
+                    hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != si)
+                    buf[k] = order[s]
+                    k += 1 if hit else 0
+    count[i + 1] = k - k0
+    return k
 
 
 @njit(cache=True, parallel=True)
-def _gather(n_query, cand_ptr, buf, ptr, idx):
-    """Write the CSR rows (idx) of the neighbours found by _scan."""
-    for i in prange(n_query):
-        b = cand_ptr[i]
-        p0 = ptr[i]
-        for k in range(ptr[i + 1] - p0):
-            idx[p0 + k] = buf[b + k]
+def _close_gaps(buf, ptr, cand_ptr, bounds):
+    """Move the chunks of _scan together: chunk q's rows go from buf[cand_ptr[bounds[q]]:] to
+    their CSR place buf[ptr[bounds[q]]:], which is never after it: a forward copy is safe,
+    and a parallel one where the two ranges do not overlap (the usual case: the candidates
+    outnumber the hits 3-4 times)."""
+    for q in range(1, bounds.shape[0] - 1):
+        dst = ptr[bounds[q]]
+        src = cand_ptr[bounds[q]]
+        n = ptr[bounds[q + 1]] - dst
+        if src >= dst + n:
+            for k in prange(n):
+                buf[dst + k] = buf[src + k]
+        else:
+            for k in range(n):
+                buf[dst + k] = buf[src + k]
 
 
 def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
@@ -353,23 +392,22 @@ def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
         raise ValueError(f"neighbours: particle {bad} at {x[bad].tolist()} lies outside the "
                          f"neighbour grid [{lo[:dim].tolist()}, {(lo + length)[:dim].tolist()}]")
     start, order = _bin(c, nc)
-    x3 = np.zeros((x.shape[0], 3))
-    x3[:, :dim] = x
-    xs = x3[order]
+    xs = _ws.get(workspace, "nl.xs", (x.shape[0], 3))
+    rank = _ws.get(workspace, "nl.rank", x.shape[0], np.int64)
+    _cell_ordered(x, order, xs, rank)
     cand_ptr = np.zeros(n_query + 1, dtype=np.int64)
     _candidate_counts(c, nc, per, start, _PER_RADIUS, n_query, cand_ptr)
     np.cumsum(cand_ptr, out=cand_ptr)
     buf = _ws.get(workspace, "nl.candidates", int(cand_ptr[-1]),
                   np.int32 if len(x) < 2 ** 31 else np.int64)
     ptr = np.zeros(n_query + 1, dtype=np.int64)
-    rank = np.empty(len(order), dtype=np.int64)
-    rank[order] = np.arange(len(order))
-    _scan(x3, xs, rank, c, nc, per, length, start, _PER_RADIUS, n_query, float(radius),
-          cand_ptr, order, buf, ptr)
+    nchunk = max(min(numba.get_num_threads(), n_query), 1)
+    bounds = (np.arange(nchunk + 1) * n_query) // nchunk
+    _scan(xs, rank, c, nc, per, length, start, _PER_RADIUS, n_query, float(radius),
+          cand_ptr, order, buf, ptr, bounds)
     np.cumsum(ptr, out=ptr)
-    nnz = int(ptr[-1])
-    idx = _ws.get(workspace, "nl.idx", nnz, np.int32 if len(x) < 2 ** 31 else np.int64)
-    _gather(n_query, cand_ptr, buf, ptr, idx)
+    _close_gaps(buf, ptr, cand_ptr, bounds)
+    idx = buf[:int(ptr[-1])]
     xc = _ws.get(workspace, "nl.x", x.shape)
     xc[...] = x
     box = tuple(float(length[a]) if per[a] else 0.0 for a in range(3)) if per.any() else None
