@@ -55,7 +55,7 @@ class AssemblyExtras:
 
     * ``fine``: (ptr, idx, data, 1/diagonal) of the matrix with its weak off-diagonals lumped
       onto the diagonal, the AMG fine level (``pressure_solvers.filtered(A)``, same values);
-    * ``stats``: (|diagonal|, row sum, strong-entry mask) of ``floating_islands``;
+    * ``stats``: (|diagonal|, row sum) of ``floating_islands``;
     * ``degenerate``: the mask of the unknowns whose row was degenerate or weakly coupled and
       became p_u = 0 (``assemble_ppe``).
     ``stats`` lives in the workspace (valid until the next assembly)."""
@@ -96,7 +96,6 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     cols = _ws.get(workspace, "ppe.cols", nraw, np.int32)
     vals = _ws.get(workspace, "ppe.vals", nraw)
     m = nraw if extras else 0
-    strong = _ws.get(workspace, "ppe.strong", m, np.bool_)
     ws = workspace if matrix_in_workspace else None
     indices = _ws.get(ws, "ppe.indices", nraw, np.int32)
     data = _ws.get(ws, "ppe.data", nraw)
@@ -104,7 +103,7 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     fdat = _ws.get(ws, "ppe.fine_data", m)
     out = _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
                         cols, vals, bool(extras), AMG_FILTER, AMG_FILTER_3D,
-                        AMG_FILTER_DENSE, ISLAND_STRENGTH, strong, indices, data, fidx, fdat,
+                        AMG_FILTER_DENSE, indices, data, fidx, fdat,
                         DEGENERATE_FRACTION, float(weak_coupling))
     indptr, b, fptr, dinv, diag, rowsum, deg = out
     indices = indices[:indptr[-1]]
@@ -114,7 +113,7 @@ def assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source,
     if not extras:
         return indptr, indices, data, b
     return indptr, indices, data, b, AssemblyExtras(
-        fine=(fptr, fidx, fdat, dinv), stats=(diag, rowsum, strong[:indptr[-1]]), degenerate=deg)
+        fine=(fptr, fidx, fdat, dinv), stats=(diag, rowsum), degenerate=deg)
 
 
 #: floating_islands takes components over the couplings above this fraction of the diagonal
@@ -208,7 +207,7 @@ def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, val
 
 @njit(cache=True, parallel=True)
 def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source, cols, vals,
-                  extras, theta_sparse, theta_dense, dense_limit, island_rel, strong, indices,
+                  extras, theta_sparse, theta_dense, dense_limit, indices,
                   data, fidx, fdat, degenerate_fraction, weak_coupling):
     """The assembly kernel; writes the matrix into indices / data and the fine level into
     fidx / fdat (buffers of at least the raw entry count), returns the row pointers.  Each
@@ -284,7 +283,6 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
             col = cols[s + a]
             val = vals[s + a]
             rs += val
-            strong[o + a] = col != u and abs(val) > island_rel * du
             if col == u or abs(val) > su * sd[col]:
                 if col == u:
                     dpos = m
@@ -310,12 +308,11 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
 
 
 @njit(cache=True, parallel=True)
-def _row_stats(indptr, indices, data, rel):
-    """Diagonal magnitude, row sum and the mask of entries above rel x |diagonal| per row."""
+def _row_stats(indptr, indices, data):
+    """Diagonal magnitude and row sum of each row."""
     m = indptr.shape[0] - 1
     diag = np.zeros(m)
     rowsum = np.zeros(m)
-    strong = np.zeros(data.shape[0], dtype=np.bool_)
     for u in prange(m):
         d = 0.0
         s = 0.0
@@ -325,9 +322,15 @@ def _row_stats(indptr, indices, data, rel):
                 d = abs(data[k])
         diag[u] = d
         rowsum[u] = s
-        for k in range(indptr[u], indptr[u + 1]):
-            strong[k] = indices[k] != u and abs(data[k]) > rel * d
-    return diag, rowsum, strong
+    return diag, rowsum
+
+
+@njit(cache=True, inline="always")
+def _strong(indices, data, k, u, limit):
+    """Entry k of row u is a strong coupling: off the diagonal, |a_uj| > limit (rel |a_uu|).
+    Tested where needed, not stored: a mask over all entries, written by the assembly, cost
+    about 10 ms per 3D 100k step, for the few rows that _crossing_rows looks at."""
+    return indices[k] != u and abs(data[k]) > limit
 
 
 @njit(cache=True)
@@ -367,33 +370,35 @@ def _labels(parent):
 
 
 @njit(cache=True)
-def _strong_components(indptr, indices, strong):
-    """Connected components of the undirected graph of the strong entries (union-find; scipy's
-    connected_components needs the graph as a new sparse matrix, which cost more than this)."""
+def _strong_components(indptr, indices, data, diag, rel):
+    """Connected components of the undirected graph of the strong entries (_strong; union-find:
+    scipy's connected_components needs the graph as a new sparse matrix, which cost more)."""
     parent = np.arange(indptr.shape[0] - 1)
     for u in range(parent.shape[0]):
+        lim = rel * diag[u]
         for k in range(indptr[u], indptr[u + 1]):
-            if strong[k]:
+            if _strong(indices, data, k, u, lim):
                 _union(parent, u, indices[k])
     return _labels(parent)
 
 
 @njit(cache=True, parallel=True)
-def _crossing_rows(indptr, indices, strong, label):
+def _crossing_rows(indptr, indices, data, diag, rel, label):
     """Rows with a strong entry into another component of ``label``."""
     m = indptr.shape[0] - 1
     out = np.zeros(m, dtype=np.bool_)
     for u in prange(m):
         lu = label[u]
+        lim = rel * diag[u]
         for k in range(indptr[u], indptr[u + 1]):
-            if strong[k] and label[indices[k]] != lu:
+            if label[indices[k]] != lu and _strong(indices, data, k, u, lim):
                 out[u] = True
                 break
     return out
 
 
 @njit(cache=True)
-def _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, diag, rel):
+def _strong_components_fine_first(indptr, indices, data, fptr, fidx, fdat, diag, rel):
     """The partition of ``_strong_components``, found in two passes: union-find over the strong
     entries of the AMG fine level (a third of the entries in 2D, a third to a quarter in 3D;
     their off-diagonals are those of A, so these edges are strong edges of A), then a parallel
@@ -413,12 +418,13 @@ def _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, dia
     nfine, label = _labels(parent)
     if nfine == 1:
         return nfine, label
-    cross = _crossing_rows(indptr, indices, strong, label)
+    cross = _crossing_rows(indptr, indices, data, diag, rel, label)
     top = np.arange(nfine)           # label order = first-row order, so roots stay first rows
     for u in range(m):
         if cross[u]:
+            lim = rel * diag[u]
             for k in range(indptr[u], indptr[u + 1]):
-                if strong[k]:
+                if _strong(indices, data, k, u, lim):
                     _union(top, label[u], label[indices[k]])
     ncomp, merged = _labels(top)
     for u in range(m):
@@ -435,7 +441,7 @@ def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=
     their diagonal) are returned whole (they become p = 0, like free-surface particles); a large
     closed one (fluid filling a closed or periodic box) only by its first particle, which fixes
     the pressure level.  Returns the mask over the n_real particles and the member lists of the
-    large closed components.  ``stats``: the (|diagonal|, row sum, strong mask) that
+    large closed components.  ``stats``: the (|diagonal|, row sum) that
     ``assemble_ppe(..., extras=True)`` computed already; ``fine``: its AMG fine level, whose
     strong entries give most of the components at a third of the cost (same partition).
     """
@@ -444,13 +450,12 @@ def floating_islands(indptr, indices, data, rows, n_real, island_size, *, stats=
     closed = []
     if m == 0:
         return out, closed
-    diag, rowsum, strong = (_row_stats(indptr, indices, data, ISLAND_STRENGTH) if stats is None
-                            else stats)
+    diag, rowsum = _row_stats(indptr, indices, data) if stats is None else stats
     if fine is None:
-        ncomp, label = _strong_components(indptr, indices, strong)
+        ncomp, label = _strong_components(indptr, indices, data, diag, ISLAND_STRENGTH)
     else:
         fptr, fidx, fdat = fine[:3]
-        ncomp, label = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat,
+        ncomp, label = _strong_components_fine_first(indptr, indices, data, fptr, fidx, fdat,
                                                      diag, ISLAND_STRENGTH)
     if ncomp == 1 and np.abs(rowsum.sum()) > 1e-9 * diag.sum():
         return out, closed

@@ -90,7 +90,7 @@ def test_ppe_assembly_extras_equal_the_separate_passes():
     and the island stats equal ppe._row_stats, both exactly."""
     import scipy.sparse as sp
 
-    from fluid_solver.ppe import ISLAND_STRENGTH, _row_stats
+    from fluid_solver.ppe import _row_stats
     from fluid_solver.pressure_solvers import filtered
     rng = np.random.default_rng(2)
     n_real, n_ghost = 300, 40
@@ -113,7 +113,7 @@ def test_ppe_assembly_extras_equal_the_separate_passes():
     assert len(ref[1]) < len(indices)              # the filter dropped something
     for got, want in zip(extras.fine, ref):
         assert np.array_equal(got, want)
-    for got, want in zip(extras.stats, _row_stats(indptr, indices, data, ISLAND_STRENGTH)):
+    for got, want in zip(extras.stats, _row_stats(indptr, indices, data)):
         assert np.array_equal(got, want)
 
 
@@ -230,16 +230,16 @@ def test_island_components_from_the_fine_level_first_equal_the_plain_search():
     indptr, indices, data, b, extras = assemble_ppe(
         nl.ptr, nl.idx, w, n_real, np.zeros(0, np.int64), np.zeros(0), rows, rows, source,
         extras=True)
-    diag, _, strong = extras.stats
+    diag, _ = extras.stats
     fptr, fidx, fdat, _ = extras.fine
-    want = _strong_components(indptr, indices, strong)
-    got = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, fdat, diag,
+    want = _strong_components(indptr, indices, data, diag, ISLAND_STRENGTH)
+    got = _strong_components_fine_first(indptr, indices, data, fptr, fidx, fdat, diag,
                                         ISLAND_STRENGTH)
     assert want[0] > 2
     assert got[0] == want[0] and np.array_equal(got[1], want[1])
     # the fine level alone splits components that A's strong entries join
     nofine = np.zeros_like(fdat)
-    got = _strong_components_fine_first(indptr, indices, strong, fptr, fidx, nofine, diag,
+    got = _strong_components_fine_first(indptr, indices, data, fptr, fidx, nofine, diag,
                                         ISLAND_STRENGTH)
     assert got[0] == want[0] and np.array_equal(got[1], want[1])
 
