@@ -2,6 +2,7 @@
 its tables.
 
     python benchmarks/robustness.py [--models full_inverse,morris] [--impact] [--weak-coupling W]
+                                    [--peak-gradient] [--runup]
 
 A coarse free-surface flow that hits walls is chaotic: a change of dt by 5 % or a rounding
 change moves its splashes, and a defect that shows in one run in ten is missed by a test of
@@ -17,7 +18,9 @@ tests/fluid_solver/test_dam_break_robust.py bound:
   and after t* = 7 (the test bounds them by 6.07 and 7.3 m/s) or the blow-up (~1.5 min);
 * with ``--impact``, ``wall impact``: the beach scene's tank without the slope at its dx 0.01 m
   (configs/beach_runup_2d.toml), adaptive dt with cfl 0.17-0.22, to 1.5 s: the energy change,
-  the highest point reached, the safety net's work, or the blow-up (~2.5 min).
+  the highest point reached, the safety net's work, or the blow-up (~2.5 min);
+* ``--runup`` instead: the beach with full_inverse at dx = H/12, H/24, H/48 (dt with dx), the
+  highest particle by t* = 4, 6, 8 and the energy change then (~4 min).
 
 Measured (2 cores, 100 s with ``--impact``): beach gains 3.2-4.8 % mean, 4.9-5.3 % largest
 with full_inverse, -0.9 to 8.2 % and 4.7-10.5 % with morris (dt 0.9e-3: at t* = 7.8 a
@@ -29,7 +32,13 @@ break below the speed bounds (at most 4.5 and 6.4 m/s); the wall impact loses 26
 at t* = 6 0.52 m (0.46-0.52 with the rows), wall-impact tips 0.56-0.76 m, no dam-break bound
 broken.  Before walls.SHIFT_FLOOR the wall
 impact blew up at cfl 0.22, put back 12-14 particles per step, and the full_inverse beach's
-largest gains were 4-13 %.
+largest gains were 4-13 %.  With ``--peak-gradient``: beach -0.1 / 3.6 / -1.9 % mean, 4.1-4.2 %
+largest (full_inverse), -2.6 / -0.5 / -0.2 and 4.0-4.2 % (morris), 1.5-2.5 clamps per step
+(2.5-4.0 without), tips at t* = 6 0.44-0.47 m; dam breaks at most 4.5 and 4.1 m/s; wall
+impact 5-6 clamps per step, tops 0.62-1.29 m.  ``--runup`` (tip at t* = 6 / 8): H/12 0.469 /
+0.589 m, H/24 0.526 / 0.651, H/48 0.623 / 0.733, energy +1 to +4 %; with ``--peak-gradient``
+0.436 / 0.508, 0.497 / 0.604, 0.531 / 0.651, -0.6 to +2.8 %.  A frictionless shoreline
+starting at the Ritter front speed 2 sqrt(g H) rises 2 H = 0.60 m.
 """
 from __future__ import annotations
 
@@ -82,6 +91,21 @@ def beach(model, dt):
             f"{s.monitor('wall_clamps') / s.step_index:4.1f}")
 
 
+def runup(dx):
+    s = _solver(dx, "full_inverse", (2.0, 1.0),
+                (WallParams(points=((0.5, 0.0), (2.0, 1.5 * SLOPE))),), dt=1e-3 * dx / 0.025)
+    e0 = s.monitor("mechanical_energy")
+    top, marks, out = 0.0, [4.0, 6.0, 8.0], []
+    while s.time * TREF < 8.0:
+        s.advance()
+        top = max(top, float(s.x[:s.n_fluid, 1].max()))
+        if s.time * TREF >= marks[0]:
+            gain = 100 * (s.monitor("mechanical_energy") / e0 - 1.0)
+            out.append(f"t*{marks.pop(0):.0f} {top:.3f} m ({gain:+.1f} %)")
+    return (f"H/{H / dx:<4.0f} " + "  ".join(out)
+            + f"  clamps/step {s.monitor('wall_clamps') / s.step_index:4.1f}")
+
+
 def dam_break(model, dt=1e-3, tolerance=None, height=H):
     kw = {} if tolerance is None else {"pressure_solver": PressureSolverParams(tolerance=tolerance)}
     s = _solver(0.025, model, (1.0, 0.5), height=height, dt=dt, **kw)
@@ -124,9 +148,21 @@ def main(argv=None):
     ap.add_argument("--impact", action="store_true", help="also the dx 0.01 wall impact")
     ap.add_argument("--weak-coupling", type=float, default=None,
                     help="fluid.weak_coupling for every run (0: off)")
+    ap.add_argument("--peak-gradient", action="store_true",
+                    help="fluid.peak_gradient = true for every run")
+    ap.add_argument("--runup", action="store_true",
+                    help="only the beach's run-up over dx 0.025, 0.0125, 0.00625 (~4 min)")
     args = ap.parse_args(argv)
     if args.weak_coupling is not None:
         OVERRIDES["weak_coupling"] = args.weak_coupling
+    if args.peak_gradient:
+        OVERRIDES["peak_gradient"] = True
+    if args.runup:
+        print("beach run-up over dx, full_inverse, dt 1e-3 x dx / 0.025 m (highest particle so "
+              "far; a frictionless shoreline rises 2 H = 0.60 m):")
+        for dx in (0.025, 0.0125, 0.00625):
+            print("  " + runup(dx), flush=True)
+        return
     models = args.models.split(",")
     print("beach, dx 0.025 m (the flow can only lose energy):")
     for m in models:

@@ -491,6 +491,87 @@ def gradient(nl, gw, vol, L, f):
 
 
 @njit(cache=True, inline="always")
+def _pressure_gradient_row(i, ptr, idx, x, box, gf, vol, L, p, rg, peak, image_of, dim, out):
+    """_gradient_row for the pressure, with the reference of a peak (see pressure_gradient);
+    rg = rho0 g (3 entries)."""
+    a0 = a1 = a2 = 0.0          # sum_j V_j (p_j - p_i) gw_ij
+    s0 = s1 = s2 = 0.0          # sum_j V_j gw_ij
+    top = -np.inf               # max of p*_j - p*_i, p* = p - rho0 g . x, own images left out
+    pi = p[i]
+    for q in range(ptr[i], ptr[i + 1]):
+        j = idx[q]
+        d = pair_vector(x, box, i, j, dim)
+        vf = vol[j] * gf[q]
+        dp = p[j] - pi
+        c = vf * dp
+        a0 += c * d[0]
+        a1 += c * d[1]
+        s0 += vf * d[0]
+        s1 += vf * d[1]
+        ds = dp - (rg[0] * d[0] + rg[1] * d[1])
+        if dim == 3:
+            a2 += c * d[2]
+            s2 += vf * d[2]
+            ds -= rg[2] * d[2]
+        if image_of[j] != i:
+            top = max(top, ds)
+    if peak[i] and top < 0.0:       # p*_i above every neighbour: the highest is the reference
+        a0 -= top * s0
+        a1 -= top * s1
+        a2 -= top * s2
+    for a in range(dim):
+        out[i, a] = L[i, a, 0] * a0 + L[i, a, 1] * a1 + (L[i, a, 2] * a2 if dim == 3 else 0.0)
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def _pressure_gradient(ptr, idx, x, box, gf, vol, L, p, rg, peak, image_of):
+    n = ptr.shape[0] - 1
+    dim = x.shape[1]
+    out = np.empty((n, dim))
+    for i in prange(n):
+        if dim == 2:
+            _pressure_gradient_row(i, ptr, idx, x, box, gf, vol, L, p, rg, peak, image_of, 2,
+                                   out)
+        else:
+            _pressure_gradient_row(i, ptr, idx, x, box, gf, vol, L, p, rg, peak, image_of, 3,
+                                   out)
+    return out
+
+
+def pressure_gradient(nl, gw, vol, L, p, *, rho_g, peak_rows, image_of=None):
+    """The corrected pressure gradient of the corrector (eq 5 with eq 3), measured at a
+    pressure peak from its highest neighbour: at a row of ``peak_rows`` whose dynamic pressure
+    p* = p - rho0 g . x exceeds that of every neighbour but its own wall images (which carry
+    its p*, eqs 13-14), the sum takes p*_j - max_k p*_k for p*_j - p*_i, k over those
+    neighbours.  Then the particle's excess over its highest neighbour pushes it off its own
+    images, which the difference form leaves without effect.
+
+    Why: the difference form at a peak follows the asymmetry of the support.  A PPE unknown
+    pressed against a wall by its own image (eq 4's density term) took 12-17 kPa in a thin
+    film on the coarse beach; its own image exerted nothing, the free-surface (p = 0)
+    particles of the film lay between it and the wall, and the difference form drove it into
+    the wall at 2-3 m/s, faster each step as its image came closer.  The added term,
+    (p*_i - max_k p*_k) L_i sum_j V_j gw_ij, goes to 0 as the peak flattens (the gradient is
+    continuous in p; elsewhere nothing changes: exact for linear fields, and a hydrostatic p*
+    is uniform).  ``rho_g``: rho0 g (dim,); ``peak_rows``: (n_query,) mask of the rows allowed
+    the reference (the PPE unknowns: a p = 0 splash particle above its neighbours would be
+    pushed off them); ``image_of``: (n_total,) the real particle each row mirrors (-1 for the
+    real rows; None: no images)."""
+    rg = np.zeros(3)
+    rg[:nl.dim] = np.asarray(rho_g, dtype=np.float64)
+    peak = np.ascontiguousarray(peak_rows, dtype=np.bool_)
+    if peak.shape != (nl.n_query,):
+        raise ValueError(f"pressure_gradient: peak_rows must have shape ({nl.n_query},)")
+    n_total = nl.x.shape[0]
+    image_of = (np.full(n_total, -1, dtype=np.int64) if image_of is None
+                else np.ascontiguousarray(image_of, dtype=np.int64))
+    if image_of.shape != (n_total,):
+        raise ValueError(f"pressure_gradient: image_of must have shape ({n_total},)")
+    return _pressure_gradient(*_pass_args(nl, gw), vol, L,
+                              np.ascontiguousarray(p, dtype=np.float64), rg, peak, image_of)
+
+
+@njit(cache=True, inline="always")
 def _gradient_tensor_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     m = v.shape[1]
     acc = np.zeros((m, dim))

@@ -141,6 +141,19 @@ class FluidParams:
         "with a free surface, negative PPE pressures are set to 0 before the corrector (the free "
         "surface takes no tension; violent flows otherwise produced -50 to -200 kPa suction at "
         "walls after an impact, which pulled wall jets up at 5-10 m/s)"))
+    peak_gradient: bool = field(default=False, metadata=_m(
+        "at a pressure peak (a PPE unknown whose p - rho0 g . x exceeds that of every neighbour "
+        "but its own wall images) measure the corrector's pressure gradient from the highest "
+        "neighbour, so that the peak's own images push it off the wall "
+        "(operators.pressure_gradient); false: the difference form of eq 5 everywhere.  "
+        "benchmarks/robustness.py, 2D: the coarse beach gains -1.9 to 3.6 % over t* = 8-9 "
+        "(3.2-4.8 % off; morris -2.6 to -0.2 against -0.9 to 8.2), the safety net puts back "
+        "half the particles, the coarse dam breaks reach at most 4.5 m/s (7.0 off), but the "
+        "run-up tip at t* = 6 is 5-15 % lower (0.44 / 0.50 / 0.53 m at H/12 / 24 / 48 against "
+        "0.47 / 0.53 / 0.62; --runup).  Not the default: which run-up is right no data here "
+        "says, and in 3D a film particle's neighbours across the film share its pressure, so "
+        "few rows are peaks (the 3D beach kept its 0.54 m tip; it gained 6.3 % over t* = 7-8, "
+        "4.7 off)"))
     weak_coupling: float = field(default=WEAK_COUPLING, metadata=_m(
         "PPE rows whose couplings to the other unknowns sum to less than this fraction of their "
         "diagonal (the rest ties them to free-surface particles: films one or two particles "

@@ -11,9 +11,11 @@ One ``advance()`` (METHOD.md sections 1 and 3; with solid particles it is PMS st
  3. viscous term nu <lap v> for all particles (PMS step 1); predictor v* (eq 2) for fluid only
  4. PPE (eq 4) for all particles (solids as fluid, PMS step 3), p = 0 on the free surface;
     negative pressures are clipped to 0 (fluid.clip_negative_pressure, with a free surface)
- 5. corrector v^{n+1} = v* - dt <grad p> / rho (eq 3) and x^{n+1} = x^n + dt v^{n+1}, fluid only;
-    the fluid force on solid particles (eq 30) is stored, and handed on at once
-    (``advance(on_solid_forces=...)``) so that a coupled run can publish it before step 6 below
+ 5. corrector v^{n+1} = v* - dt <grad p> / rho (eq 3) and x^{n+1} = x^n + dt v^{n+1}, fluid only
+    (with fluid.peak_gradient measured at pressure peaks from the highest neighbour:
+    operators.pressure_gradient); the fluid force on solid particles (eq 30) is stored, and
+    handed on at once (``advance(on_solid_forces=...)``) so that a coupled run can publish it
+    before step 6 below
  6. OPS shifting from the configuration of this step, with field correction (v, p); splash
     particles (lambda_min < SPLASH_EIGENVALUE) are not shifted, and particles at or next to the
     free surface get no velocity correction
@@ -38,7 +40,8 @@ from .kernel import kernel_code, support_radius
 from .laplacian import LAPLACIAN_MODELS, laplacian_code, laplacian_weights
 from .neighbours import build_neighbours, cell_sort_order
 from .operators import (divergence, film_particles, free_surface, gradient, near_surface,
-                        pair_geometry, reference_number_density, umbrella_surface)
+                        pair_geometry, pressure_gradient, reference_number_density,
+                        umbrella_surface)
 from .particles import build_lattice
 from .ppe import assemble_ppe, floating_islands
 from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
@@ -421,7 +424,15 @@ class FluidSolver:
         tm["solve"] = t4 - t3
         # 5. corrector (eq 3, PMS step 4) and the fluid force on solids (eq 30)
         p_all = np.concatenate([p_new, p_new[ghosts.src] + ghosts.c])
-        gp = gradient(nl, gw, vol_all, L, p_all)
+        if P.peak_gradient:
+            peak = p_new > 0.0          # (the fluid PPE unknowns that carry pressure)
+            peak[nf:] = False
+            image_of = np.full(len(vol_all), -1, dtype=np.int64)
+            image_of[n:] = ghosts.src
+            gp = pressure_gradient(nl, gw, vol_all, L, p_all, rho_g=rho0 * g, peak_rows=peak,
+                                   image_of=image_of)
+        else:
+            gp = gradient(nl, gw, vol_all, L, p_all)
         rho = rho0
         self._solid_force = self.mass[nf:, None] * (visc[nf:] - gp[nf:] / rho)
         if on_solid_forces is not None:

@@ -242,7 +242,23 @@ def test_dam_break_runs_up_a_beach_without_gaining_energy(dt):
     assert s.monitor("particles_outside") == 0
 
 
-def _beach_run(dim, t_end, width=0.1, dt=1e-3):
+def test_beach_with_the_peak_gradient_gains_less():
+    """fluid.peak_gradient (operators.pressure_gradient): the beach of the test above, whose
+    run-up film held PPE unknowns pressed against the slope by their own images (12-17 kPa,
+    driven into it by the difference form).  Measured from its highest neighbour, a peak is
+    pushed off the slope instead: over t* = 8-9 the run holds -0.1 % of E0 on average (3.6 /
+    -1.9 % at dt = 0.95e-3 / 0.9e-3; 3.2 / 4.8 / 4.6 % without), 4.1-4.2 % at most, the
+    collapse's; the safety net puts back 1.5 particles per step (3.3).  The run-up tip at
+    t* = 6 is 0.436 m (0.469 without)."""
+    s, t, gain, top, _ = _beach_run(2, 9.0, peak_gradient=True)
+    assert gain[t >= 8.0].mean() < 0.02, gain[t >= 8.0].mean()
+    assert gain.max() < 0.05, gain.max()
+    assert top[-1] > H
+    assert s.monitor("wall_clamps") / s.step_index < 2.5
+    assert s.monitor("particles_outside") == 0
+
+
+def _beach_run(dim, t_end, width=0.1, dt=1e-3, **options):
     """The beach of the test above (2D), or its 3D form: the same section extruded by
     ``width`` between free-slip side walls, the slope a quad.  Returns the solver, the times
     t*, the mechanical energy gains, the highest point reached by then and the height below
@@ -257,7 +273,7 @@ def _beach_run(dim, t_end, width=0.1, dt=1e-3):
         walls = (WallParams(points=((0.5, 0.0, 0.0), (2.0, 0.0, 1.5 * slope),
                                     (2.0, width, 1.5 * slope), (0.5, width, 0.0))),)
         block = BlockParams(lower=(0.0, 0.0, 0.0), upper=(L, width, H))
-    params = FluidParams(dx=0.025, tank=tank, walls=walls, blocks=(block,))
+    params = FluidParams(dx=0.025, tank=tank, walls=walls, blocks=(block,), **options)
     g = (0.0,) * (dim - 1) + (-G,)
     s = FluidSolver(params=params, dimension=dim, gravity=g, dt=dt)
     tref = np.sqrt(2 * G / L)

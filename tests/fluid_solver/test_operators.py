@@ -34,7 +34,7 @@ from fluid_solver.neighbours import build_neighbours
 from fluid_solver.operators import (correction_matrices, divergence, free_surface, gradient,
                                     gradient_tensor, kernel_gradients, near_surface,
                                     moment_min_eigenvalue, number_density,
-                                    pair_geometry, reference_number_density)
+                                    pair_geometry, pressure_gradient, reference_number_density)
 from fluid_solver.shifting import ops_shift, ops_shift_corrected
 
 
@@ -105,6 +105,65 @@ def test_corrected_gradient_and_divergence_exact_for_linear_fields(dim, kind):
     assert np.max(np.abs(d - np.trace(A))) < 1e-10 * np.abs(A).sum()
     t = gradient_tensor(c.nl, c.gw, c.vol, c.L, v)[c.inner]
     assert np.max(np.abs(t - A)) < 1e-10 * np.abs(A).sum()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pressure_gradient_equals_the_corrected_gradient_off_peaks_and_in_hydrostatics(dim):
+    """The corrector's pressure gradient (operators.pressure_gradient) is eq 5 wherever a row
+    is not a peak of p* = p - rho0 g . x: exact for a linear field inside the cloud.  A
+    hydrostatic field has a uniform p*, so every row may count as a peak and the minimum
+    reference still adds nothing, at the cloud's one-sided edge too (1e-9 of rho0 |g|)."""
+    c = Cloud(16 if dim == 2 else 9, dim)
+    every = np.ones(c.nl.n_query, dtype=bool)
+    a = np.array([1.0, -2.0, 0.5])[:dim]
+    f = 3.0 + c.x @ a
+    g = pressure_gradient(c.nl, c.gw, c.vol, c.L, f, rho_g=np.zeros(dim), peak_rows=every)
+    assert np.max(np.abs(g[c.inner] - a)) < 1e-10 * np.linalg.norm(a)
+    rho_g = 1000.0 * np.array([0.0, -9.81, 0.0])[:dim] if dim == 2 else \
+        1000.0 * np.array([0.0, 0.0, -9.81])
+    p = 5000.0 + c.x @ rho_g
+    g = pressure_gradient(c.nl, c.gw, c.vol, c.L, p, rho_g=rho_g, peak_rows=every)
+    plain = gradient(c.nl, c.gw, c.vol, c.L, p)
+    assert np.max(np.abs(g - plain)) < 1e-9 * 9810.0
+
+
+def test_pressure_gradient_pushes_a_pressure_peak_off_the_wall():
+    """The thin-film kick (operators.pressure_gradient): a pressurised particle 0.9 dx above a
+    floor, with free-surface (p = 0) particles of the film at 0.3 dx above the floor and the
+    floor's mirror images (each at its source's pressure, eq 14 without gravity).  The
+    difference form pushes it into the floor (-grad p downward); measured from its highest
+    neighbour, its own image pushes it off (upward), and the p = 0 particles, which are no
+    peaks, keep eq 5."""
+    dx, h = 1.0, 1.5
+    real = np.array([[0.0, 0.9], [-1.5, 0.3], [-0.5, 0.3], [0.5, 0.3], [1.5, 0.3]])
+    x = np.concatenate([real, real * [1.0, -1.0]])
+    nl = build_neighbours(x, len(real), support_radius(WENDLAND_C2, h), lower=(-5, -5),
+                          upper=(5, 5))
+    gw = kernel_gradients(nl, h, 2, WENDLAND_C2)
+    vol = np.full(len(x), dx * dx)
+    L = correction_matrices(nl, gw, vol)
+    p = np.array([1000.0, 0, 0, 0, 0] * 2)
+    peak = np.array([True, False, False, False, False])
+    image_of = np.array([-1] * 5 + [0, 1, 2, 3, 4])
+    plain = gradient(nl, gw, vol, L, p)
+    g = pressure_gradient(nl, gw, vol, L, p, rho_g=np.zeros(2), peak_rows=peak,
+                          image_of=image_of)
+    assert plain[0, 1] > 0.0            # -grad p / rho points into the floor: the kick
+    assert g[0, 1] < 0.0                # off the floor
+    assert np.allclose(g[1:], plain[1:], rtol=1e-12, atol=1e-9)
+    # every row a candidate: the p = 0 particles are no peaks of p (their neighbour is higher)
+    g2 = pressure_gradient(nl, gw, vol, L, p, rho_g=np.zeros(2),
+                           peak_rows=np.ones(len(real), dtype=bool), image_of=image_of)
+    assert np.allclose(g2, g, rtol=1e-12, atol=1e-9)
+    # its own image carries its p*: counted as a neighbour, it would take the peak away
+    g3 = pressure_gradient(nl, gw, vol, L, p, rho_g=np.zeros(2), peak_rows=peak)
+    assert np.allclose(g3, plain, rtol=1e-12, atol=1e-9)
+    # a flatter peak, its highest neighbour at 600 of its 1000: the push shrinks with the excess
+    p[1] = 600.0
+    g4 = pressure_gradient(nl, gw, vol, L, p, rho_g=np.zeros(2), peak_rows=peak,
+                           image_of=image_of)
+    plain4 = gradient(nl, gw, vol, L, p)
+    assert 0.0 < abs(g4[0, 1] - plain4[0, 1]) < abs(g[0, 1] - plain[0, 1])
 
 
 def test_correction_matrix_fallback_is_bounded():
