@@ -556,7 +556,9 @@ def pressure_gradient(nl, gw, vol, L, p, *, rho_g, peak_rows, image_of=None):
     is uniform).  ``rho_g``: rho0 g (dim,); ``peak_rows``: (n_query,) mask of the rows allowed
     the reference (the PPE unknowns: a p = 0 splash particle above its neighbours would be
     pushed off them); ``image_of``: (n_total,) the real particle each row mirrors (-1 for the
-    real rows; None: no images)."""
+    real rows; None: no images).  The solver uses it with fluid.peak_gradient (off by default:
+    its description gives the measured gain and cost; in 3D the neighbours of a film particle
+    across the film share its p*, so few rows are peaks)."""
     rg = np.zeros(3)
     rg[:nl.dim] = np.asarray(rho_g, dtype=np.float64)
     peak = np.ascontiguousarray(peak_rows, dtype=np.bool_)
