@@ -546,11 +546,12 @@ def pressure_gradient(nl, gw, vol, L, p, *, rho_g, peak_rows, image_of=None):
     neighbours.  Then the particle's excess over its highest neighbour pushes it off its own
     images, which the difference form leaves without effect.
 
-    Why: the difference form at a peak follows the asymmetry of the support.  A PPE unknown
-    pressed against a wall by its own image (eq 4's density term) took 12-17 kPa in a thin
-    film on the coarse beach; its own image exerted nothing, the free-surface (p = 0)
-    particles of the film lay between it and the wall, and the difference form drove it into
-    the wall at 2-3 m/s, faster each step as its image came closer.  The added term,
+    Why: the difference form at a peak follows the asymmetry of the support.  In the traces of
+    the coarse beach, PPE unknowns in the run-up film, pressed against the slope by their own
+    images (eq 4's density term), took 9-19 kPa; the own image exerted nothing, the
+    free-surface (p = 0) particles of the film lay between the unknown and the wall, and the
+    difference form drove it into the wall at up to 3 m/s, faster each step as its image came
+    closer.  The added term,
     (p*_i - max_k p*_k) L_i sum_j V_j gw_ij, goes to 0 as the peak flattens (the gradient is
     continuous in p; elsewhere nothing changes: exact for linear fields, and a hydrostatic p*
     is uniform).  ``rho_g``: rho0 g (dim,); ``peak_rows``: (n_query,) mask of the rows allowed

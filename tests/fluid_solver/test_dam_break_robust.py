@@ -244,7 +244,7 @@ def test_dam_break_runs_up_a_beach_without_gaining_energy(dt):
 
 def test_beach_with_the_peak_gradient_gains_less():
     """fluid.peak_gradient (operators.pressure_gradient): the beach of the test above, whose
-    run-up film held PPE unknowns pressed against the slope by their own images (12-17 kPa,
+    run-up film held PPE unknowns pressed against the slope by their own images (9-19 kPa,
     driven into it by the difference form).  Measured from its highest neighbour, a peak is
     pushed off the slope instead: over t* = 8-9 the run holds -0.1 % of E0 on average (3.6 /
     -1.9 % at dt = 0.95e-3 / 0.9e-3; 3.2 / 4.8 / 4.6 % without), 4.1-4.2 % at most, the
