@@ -408,7 +408,8 @@ def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
           cand_ptr, order, buf, ptr, bounds)
     np.cumsum(ptr, out=ptr)
     _close_gaps(buf, ptr, cand_ptr, bounds)
-    idx = buf[:int(ptr[-1])]
+    # without a workspace the list must not pin the candidate buffer (3-4x its pairs)
+    idx = buf[:int(ptr[-1])] if workspace is not None else buf[:int(ptr[-1])].copy()
     xc = _ws.get(workspace, "nl.x", x.shape)
     xc[...] = x
     box = tuple(float(length[a]) if per[a] else 0.0 for a in range(3)) if per.any() else None

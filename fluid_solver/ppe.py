@@ -57,8 +57,7 @@ class AssemblyExtras:
       onto the diagonal, the AMG fine level (``pressure_solvers.filtered(A)``, same values);
     * ``stats``: (|diagonal|, row sum) of ``floating_islands``;
     * ``degenerate``: the mask of the unknowns whose row was degenerate or weakly coupled and
-      became p_u = 0 (``assemble_ppe``).
-    ``stats`` lives in the workspace (valid until the next assembly)."""
+      became p_u = 0 (``assemble_ppe``)."""
     fine: tuple
     stats: tuple
     degenerate: np.ndarray
