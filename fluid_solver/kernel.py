@@ -20,12 +20,21 @@ from numba import njit
 WENDLAND_C2 = 0
 QUINTIC_SPLINE = 1
 
-#: numba ``fastmath`` flags of the hot pair and Krylov loops: reassociation lets LLVM vectorise
-#: the sums over a row's pairs (measured, 3D dam break, one thread: full_inverse weights 2x,
-#: divergence 1.5x, CSR matrix-vector product 1.4x), plus FMA contraction, no signed zeros and
-#: reciprocals.  Not 'nnan'/'ninf': the isfinite checks of the fallbacks must keep working.
-#: Results change at round-off level only (summation order).
+#: numba ``fastmath`` flags of the hot pair loops: reassociation lets LLVM vectorise the sums
+#: over a row's pairs (measured, 3D dam break, one thread: full_inverse weights 2x; the
+#: divergence and the CSR product, then 1.5x and 1.4x, are faster without it now: see
+#: FASTMATH_GATHER), plus FMA contraction, no signed zeros and reciprocals.  Not 'nnan'/'ninf':
+#: the isfinite checks of the fallbacks must keep working.  Results change at round-off level
+#: only (summation order).
 FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
+#: the flags of the loops that sum over values gathered by neighbour index (x[idx[k]]: the CSR
+#: products and sweeps, the gradient and divergence rows): without reassociation LLVM keeps such
+#: a sum scalar.  Vectorised, it runs on 512-bit gathers, which on the 2-core Zen 4 machines
+#: here took 1.5-2.5x longer (3D 100k, 2 threads: matrix-vector product 15.5 -> 7.3 ms,
+#: residual 5.2 -> 2.1, gradient 32 -> 21, divergence 41-48 -> 24-32).  The passes that
+#: gather a row into contiguous scratch first (pair_geometry, the Laplacian weights, shifting)
+#: keep FASTMATH: their sums run over the scratch, and vectorised they are faster.
+FASTMATH_GATHER = {"contract", "nsz", "arcp"}
 KERNELS = {"wendland_c2": WENDLAND_C2, "quintic_spline": QUINTIC_SPLINE}
 
 

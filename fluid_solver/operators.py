@@ -64,7 +64,8 @@ import numpy as np
 from numba import njit, prange
 
 from . import workspace as _ws
-from .kernel import FASTMATH, QUINTIC_SPLINE, WENDLAND_C2, kernel_gradient_factor, kernel_w
+from .kernel import (FASTMATH, FASTMATH_GATHER, QUINTIC_SPLINE, WENDLAND_C2,
+                     kernel_gradient_factor, kernel_w)
 from .neighbours import NeighbourList, pair_vector
 
 
@@ -471,7 +472,7 @@ def _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, dim, out):
         out[i, a] = s
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
 def _gradient(ptr, idx, x, box, gf, vol, L, f):
     """<grad f>_i = L_i sum_j V_j (f_j - f_i) gw_ij (eq 5), gw_ij = F_ij x_ij (gf = F)."""
     n = ptr.shape[0] - 1
@@ -523,7 +524,7 @@ def _pressure_gradient_row(i, ptr, idx, x, box, gf, vol, L, p, rg, peak, image_o
         out[i, a] = L[i, a, 0] * a0 + L[i, a, 1] * a1 + (L[i, a, 2] * a2 if dim == 3 else 0.0)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
 def _pressure_gradient(ptr, idx, x, box, gf, vol, L, p, rg, peak, image_of):
     n = ptr.shape[0] - 1
     dim = x.shape[1]
@@ -594,7 +595,7 @@ def _gradient_tensor_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
             out[i, c, a] = s
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
 def _gradient_tensor(ptr, idx, x, box, gf, vol, L, v):
     """[i, a, b] = L_i sum_j V_j (v_ja - v_ia) gw_ij (eq 5 per component)."""
     n = ptr.shape[0] - 1
@@ -632,7 +633,7 @@ def _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     out[i] = s
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
 def _divergence(ptr, idx, x, box, gf, vol, L, v):
     """<div v>_i = sum_j V_j (v_j - v_i) . (L_i gw_ij) (eq 5, trace of the gradient)."""
     n = ptr.shape[0] - 1

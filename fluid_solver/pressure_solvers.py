@@ -36,7 +36,7 @@ import scipy.sparse.linalg as spla
 from numba import njit, prange
 
 from . import workspace as _ws
-from .kernel import FASTMATH
+from .kernel import FASTMATH, FASTMATH_GATHER
 
 
 class PressureSolveError(RuntimeError):
@@ -166,16 +166,16 @@ def _scale_body(x, d, y):
         y[i] = d[i] * x[i]
 
 
-_spmv_par = njit(cache=True, parallel=True, fastmath=FASTMATH)(_spmv_body)
-_spmv_ser = njit(cache=True, fastmath=FASTMATH)(_spmv_body)
-_spmv_add_par = njit(cache=True, parallel=True, fastmath=FASTMATH)(_spmv_add_body)
-_spmv_add_ser = njit(cache=True, fastmath=FASTMATH)(_spmv_add_body)
-_residual_par = njit(cache=True, parallel=True, fastmath=FASTMATH)(_residual_body)
-_residual_ser = njit(cache=True, fastmath=FASTMATH)(_residual_body)
-_gs_par = njit(cache=True, parallel=True, fastmath=FASTMATH)(_gauss_seidel_body)
-_gs_ser = njit(cache=True, fastmath=FASTMATH)(_gauss_seidel_body)
-_jacobi_par = njit(cache=True, parallel=True, fastmath=FASTMATH)(_jacobi_body)
-_jacobi_ser = njit(cache=True, fastmath=FASTMATH)(_jacobi_body)
+_spmv_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_spmv_body)
+_spmv_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_spmv_body)
+_spmv_add_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_spmv_add_body)
+_spmv_add_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_spmv_add_body)
+_residual_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_residual_body)
+_residual_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_residual_body)
+_gs_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
+_gs_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
+_jacobi_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
+_jacobi_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
 _dot = njit(cache=True, parallel=True, fastmath=FASTMATH)(_dot_body)
 _scale = njit(cache=True, parallel=True)(_scale_body)
 
