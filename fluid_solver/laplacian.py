@@ -38,7 +38,7 @@ from numba import njit, prange
 from . import workspace as _ws
 from .kernel import FASTMATH
 from .neighbours import pair_vector
-from .operators import _pass_args, apply_weights_row
+from .operators import _pass_args, apply_weights, field_rows
 
 FULL_INVERSE = 0
 CORRECTED = 1
@@ -497,7 +497,7 @@ def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
-                       negative_limit, w, nblock, max_row, fa):
+                       negative_limit, w, nblock, max_row):
     """Pair weights of the chosen Laplacian model into w; Morris weights in the rows where
     morris_rows is set and in consistent-model rows whose negative weights exceed
     negative_limit x their positive ones.  Returns (full_inverse rows that fell back to
@@ -506,16 +506,13 @@ def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, mor
 
     The rows run in ``nblock`` blocks (a few per thread) that share the small scratch arrays
     of the full-inverse solve: one allocation per block instead of several per row;
-    ``max_row`` is the longest row (the gathered pair data, _gather_row).  With a field fa
-    (n_total, m; no rows: none) also its Laplacian with these weights, from each row as soon
-    as its weights are written (operators.apply_weights_row), returned last."""
+    ``max_row`` is the longest row (the gathered pair data, _gather_row)."""
     n = ptr.shape[0] - 1
     dim = xpos.shape[1]
     nu = dim + (3 if dim == 2 else 6)
     fell = np.zeros(n, dtype=np.int64)
     heavy = np.zeros(n, dtype=np.int64)
     eta2 = (0.1 * h) ** 2
-    lap = np.zeros((n if fa.shape[0] > 0 else 0, fa.shape[1]))
     for blk in prange(nblock):
         bt = np.empty((nu, nu))
         rhs = np.empty(nu)
@@ -531,9 +528,7 @@ def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, mor
                 _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
                              morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy,
                              3, 6)
-            if lap.shape[0] > 0:
-                apply_weights_row(i, ptr, idx, w, fa, lap)
-    return fell.sum(), heavy.sum(), lap
+    return fell.sum(), heavy.sum()
 
 
 def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallbacks=False,
@@ -546,8 +541,7 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
     ``negative_limit`` x their positive weights (``return_switched``: also return how many).
     With ``return_fallbacks=True`` also returns how many full_inverse rows fell back to
     'corrected' (degenerate neighbourhoods, e.g. at the free surface).  With ``apply_to`` (a
-    field (n_total, m)) also returns ``laplacian_apply(nl, w, apply_to)``, last, computed in
-    the same pass.  With a ``workspace`` w is a view of its buffer (valid until the next step).
+    field (n_total, m)) also returns ``laplacian_apply(nl, w, apply_to)``, last.  With a ``workspace`` w is a view of its buffer (valid until the next step).
     """
     model = int(model)
     if model not in LAPLACIAN_MODELS.values():
@@ -557,36 +551,23 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
     mask = np.zeros(n, dtype=np.bool_) if morris_rows is None else \
         np.ascontiguousarray(morris_rows, dtype=np.bool_)
     w = _ws.get(workspace, "laplacian.w", nl.nnz)
-    fa = np.zeros((0, 1)) if apply_to is None else np.ascontiguousarray(apply_to, np.float64)
-    if fa.ndim != 2 or (apply_to is not None and fa.shape[0] != nl.x.shape[0]):
-        raise ValueError(f"laplacian_weights: apply_to must have shape ({nl.x.shape[0]}, m)")
-    fell, heavy, lap = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
-                                          float(pivot_tol), mask, float(negative_limit), w,
-                                          min(n, 16 * numba.get_num_threads()),
-                                          nl.max_row, fa)
+    fa = None if apply_to is None else field_rows(nl, apply_to, "laplacian_weights")
+    fell, heavy = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
+                                     float(pivot_tol), mask, float(negative_limit), w,
+                                     min(n, 16 * numba.get_num_threads()), nl.max_row)
     out = (w,)
     if return_fallbacks:
         out += (int(fell),)
     if return_switched:
         out += (int(heavy),)
     if apply_to is not None:
-        out += (lap,)
+        out += (apply_weights(nl.ptr, nl.idx, w, fa),)
     return out if len(out) > 1 else w
-
-
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _laplacian_apply(ptr, idx, w, f):
-    """sum_p w[p] (f[idx[p]] - f[i]) per row, f (n_total, m) -> (n_query, m)."""
-    n = ptr.shape[0] - 1
-    out = np.zeros((n, f.shape[1]))
-    for i in prange(n):
-        apply_weights_row(i, ptr, idx, w, f, out)
-    return out
 
 
 def laplacian_apply(nl, w, f):
     """Apply pair weights: (n_query,) for f (n_total,), (n_query, m) for f (n_total, m)."""
     f = np.ascontiguousarray(f, dtype=np.float64)
     if f.ndim == 1:
-        return _laplacian_apply(nl.ptr, nl.idx, w, f.reshape(-1, 1))[:, 0]
-    return _laplacian_apply(nl.ptr, nl.idx, w, f)
+        return apply_weights(nl.ptr, nl.idx, w, f.reshape(-1, 1))[:, 0]
+    return apply_weights(nl.ptr, nl.idx, w, f)

@@ -116,18 +116,44 @@ def _pass_args(nl, gw):
 
 
 @njit(cache=True, inline="always")
-def apply_weights_row(i, ptr, idx, w, f, out):
-    """out[i] = sum_p w[p] (f[idx[p]] - f[i]) over row i (laplacian.laplacian_apply), f and out
-    (n, m).  Called right after a pass has written row i's weights, it reads them and the row's
-    indices from the cache: the viscous term (eq 2) then costs no pass over the pairs of its
-    own (3D 100k dam break: 22 ms per step)."""
+def _apply_weights_row(i, ptr, idx, w, f, out):
+    """out[i] = sum_p w[p] (f[idx[p]] - f[i]) over row i, f and out (n, m); a velocity
+    (m = 3) in one sweep over the row."""
     m = f.shape[1]
+    if m == 3:
+        f0 = f[i, 0]
+        f1 = f[i, 1]
+        f2 = f[i, 2]
+        a0 = a1 = a2 = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            j = idx[p]
+            wp = w[p]
+            a0 += wp * (f[j, 0] - f0)
+            a1 += wp * (f[j, 1] - f1)
+            a2 += wp * (f[j, 2] - f2)
+        out[i, 0] = a0
+        out[i, 1] = a1
+        out[i, 2] = a2
+        return
     for c in range(m):
         fi = f[i, c]
         acc = 0.0
         for p in range(ptr[i], ptr[i + 1]):
             acc += w[p] * (f[idx[p], c] - fi)
         out[i, c] = acc
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
+def apply_weights(ptr, idx, w, f):
+    """sum_p w[p] (f[idx[p]] - f[i]) per row, f (n_total, m) -> (n_query, m)
+    (laplacian.laplacian_apply).  A pass of its own: done inside the weight passes, right
+    after each row's weights, the same sums cost 22 ms per 3D 100k step (their FASTMATH
+    vectorised them on gathers), 7 ms here."""
+    n = ptr.shape[0] - 1
+    out = np.empty((n, f.shape[1]))
+    for i in prange(n):
+        _apply_weights_row(i, ptr, idx, w, f, out)
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -333,7 +359,7 @@ def _sym_min_eigenvalue(m, dim):
 
 @njit(cache=True, inline="always")
 def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, limit2,
-                  min_singular, morris, eta2, mw, s, m, fa, lap):
+                  min_singular, morris, eta2, mw, s, m):
     """Row i of _pair_geometry.  Its x_ij and V_j are gathered first into the contiguous
     scratch s (4 x the row length): the kernel, moment and density sums then run over
     contiguous data, which LLVM vectorises (as in laplacian._gather_row; the pass measured
@@ -371,8 +397,6 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
             m22 += vf * d2 * d2
         if morris:      # laplacian._morris_row, the same arithmetic
             mw[p0 + k] = 2.0 * vf * r2 / (r2 + eta2)
-    if morris and lap.shape[0] > 0:
-        apply_weights_row(i, ptr, idx, mw, fa, lap)
     m[0, 0] = m00
     m[0, 1] = m[1, 0] = m01
     m[1, 1] = m11
@@ -387,7 +411,7 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, nblock,
-                   max_row, fa):
+                   max_row):
     """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
     lambda_min of the moment matrix in one pass over the pairs; with ``morris`` also the Morris
     Laplacian weights (into mw), which need nothing else (a pass of their own over the pairs
@@ -395,8 +419,7 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
     on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
     constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
     per pair measured 1.4x slower).  The rows run in ``nblock`` blocks, each with its own
-    scratch for the longest row ``max_row``.  With ``morris`` and a field ``fa`` (n_total, m;
-    no rows: none), also its Morris Laplacian (apply_weights_row), returned last."""
+    scratch for the longest row ``max_row``."""
     n = ptr.shape[0] - 1
     dim = x.shape[1]
     L = np.empty((n, dim, dim))
@@ -405,7 +428,6 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
     w0 = kernel_w(0.0, h, dim, kind)
     lim = 1.0 / (min_singular * min_singular)
     eta2 = (0.1 * h) ** 2       # laplacian.py's Morris eta = 0.1 h
-    lap = np.zeros((n if morris and fa.shape[0] > 0 else 0, fa.shape[1]))
     for blk in prange(nblock):
         s = np.empty((4, max_row))
         m = np.empty((dim, dim))
@@ -413,17 +435,17 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
             if dim == 2:
                 if kind == WENDLAND_C2:
                     _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens,
-                                  lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
+                                  lam, lim, min_singular, morris, eta2, mw, s, m)
                 else:
                     _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L,
-                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
+                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m)
             elif kind == WENDLAND_C2:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
-                              lim, min_singular, morris, eta2, mw, s, m, fa, lap)
+                              lim, min_singular, morris, eta2, mw, s, m)
             else:
                 _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens,
-                              lam, lim, min_singular, morris, eta2, mw, s, m, fa, lap)
-    return L, dens, lam, lap
+                              lam, lim, min_singular, morris, eta2, mw, s, m)
+    return L, dens, lam
 
 
 def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=False,
@@ -432,7 +454,7 @@ def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=
     into one pass over the pairs; with ``return_eigenvalue`` also moment_min_eigenvalue, with
     ``morris_weights`` also the Morris Laplacian weights (laplacian.laplacian_weights with
     model morris), and with ``apply_to`` (a field (n_total, m), with ``morris_weights``) also
-    their Laplacian of it (laplacian.laplacian_apply), last.  With a ``workspace`` the factors
+    their Laplacian of it (``apply_weights``), last.  With a ``workspace`` the factors
     F of gw (and the weights) are views of its buffers (valid until the next step)."""
     if int(dim) != nl.dim:
         raise ValueError(f"pair_geometry: dim {dim} does not match the neighbour list "
@@ -442,18 +464,23 @@ def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=
     if apply_to is not None and not morris_weights:
         raise ValueError("pair_geometry: apply_to needs morris_weights=True")
     n = nl.n_query
-    fa = np.zeros((0, 1)) if apply_to is None else np.ascontiguousarray(apply_to, np.float64)
-    if fa.ndim != 2 or (apply_to is not None and fa.shape[0] != nl.x.shape[0]):
-        raise ValueError(f"pair_geometry: apply_to must have shape ({nl.x.shape[0]}, m)")
-    L, dens, lam, lap = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
-                                       float(min_singular), f, bool(morris_weights), mw,
-                                       min(n, 16 * numba.get_num_threads()),
-                                       nl.max_row, fa)
+    fa = None if apply_to is None else field_rows(nl, apply_to, "pair_geometry")
+    L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
+                                  float(min_singular), f, bool(morris_weights), mw,
+                                  min(n, 16 * numba.get_num_threads()), nl.max_row)
     gw = KernelGradients(nl, float(h), int(kind), f)
     out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
     if morris_weights:
         out += (mw,)
-    return out + (lap,) if apply_to is not None else out
+    return out + (apply_weights(nl.ptr, nl.idx, mw, fa),) if apply_to is not None else out
+
+
+def field_rows(nl, f, who):
+    """f as a contiguous float (n_total, m) array over nl's points, for apply_weights."""
+    f = np.ascontiguousarray(f, dtype=np.float64)
+    if f.ndim != 2 or f.shape[0] != nl.x.shape[0]:
+        raise ValueError(f"{who}: apply_to must have shape ({nl.x.shape[0]}, m)")
+    return f
 
 
 @njit(cache=True, inline="always")

@@ -515,21 +515,33 @@ def test_pair_geometry_morris_weights_equal_the_laplacian_pass(dim):
     assert np.array_equal(dens2, dens) and np.array_equal(lam2, lam)
 
 
+def _weights_applied(nl, w, f):
+    """sum_p w[p] (f[idx[p]] - f[i]) per row, in numpy (the reference of apply_weights)."""
+    rows = np.repeat(np.arange(nl.n_query), np.diff(nl.ptr))
+    out = np.zeros((nl.n_query, f.shape[1]))
+    np.add.at(out, rows, w[:, None] * (f[nl.idx] - f[rows]))
+    return out
+
+
 @pytest.mark.parametrize("dim", [2, 3])
-def test_laplacian_applied_in_the_weights_pass_equals_laplacian_apply(dim):
-    """apply_to (the solver's viscous term): the Laplacian of a vector field computed row by
-    row as the weights are written -- in the geometry pass for morris, in laplacian_weights
-    for the other models, Morris rows mixed in -- equals laplacian_apply with those weights."""
+def test_apply_to_gives_the_laplacian_with_the_weights(dim):
+    """apply_to (the solver's viscous term) of pair_geometry (morris) and of laplacian_weights
+    (the other models, Morris rows mixed in) returns the Laplacian of the field with the
+    weights returned: checked against a numpy sum over the pairs, for a field of 2 (2D) and
+    of 3 (3D, the one-sweep path of a velocity) components and for a scalar field."""
     c = Cloud(10 if dim == 2 else 6, dim, kind=WENDLAND_C2)
     f = np.random.default_rng(3).standard_normal((len(c.vol), dim))
     *_, w, lap = pair_geometry(c.nl, c.vol, c.h, dim, c.kind, morris_weights=True, apply_to=f)
-    np.testing.assert_allclose(lap, laplacian_apply(c.nl, w, f), rtol=0,
+    np.testing.assert_allclose(lap, _weights_applied(c.nl, w, f), rtol=0,
                                atol=1e-13 * np.abs(lap).max())
     mixed = np.arange(c.nl.n_query) % 4 == 0
     for model in (FULL_INVERSE, LAPLACIAN_MODELS["corrected"]):
         w, lap = laplacian_weights(c.nl, c.gw, c.vol, c.L, c.h, model, morris_rows=mixed,
                                    apply_to=f)
-        np.testing.assert_allclose(lap, laplacian_apply(c.nl, w, f), rtol=0,
+        np.testing.assert_allclose(lap, _weights_applied(c.nl, w, f), rtol=0,
+                                   atol=1e-13 * np.abs(lap).max())
+        np.testing.assert_allclose(laplacian_apply(c.nl, w, f[:, 0]),
+                                   _weights_applied(c.nl, w, f[:, :1])[:, 0], rtol=0,
                                    atol=1e-13 * np.abs(lap).max())
     with pytest.raises(ValueError, match="apply_to needs morris_weights"):
         pair_geometry(c.nl, c.vol, c.h, dim, c.kind, apply_to=f)
