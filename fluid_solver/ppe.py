@@ -204,6 +204,15 @@ def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, val
     return m, const, kd
 
 
+@njit(cache=True)
+def _copy_run(cols, vals, s, out_cols, out_vals, o, c):
+    """out_cols/vals[o:o + c] = cols/vals[s:s + c], as slice copies (an element loop, which
+    LLVM cannot vectorise for want of knowing that the arrays do not overlap, took twice as
+    long: 11-16 against 7 ms for the 10M entries of a 3D 100k matrix)."""
+    out_cols[o:o + c] = cols[s:s + c]
+    out_vals[o:o + c] = vals[s:s + c]
+
+
 @njit(cache=True, parallel=True)
 def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source, cols, vals,
                   extras, theta_sparse, theta_dense, dense_limit, indices,
@@ -261,15 +270,17 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
     dinv = np.ones(nu if extras else 0)
     adiag = np.zeros(nu if extras else 0)
     rowsum = np.zeros(nu if extras else 0)
+    any_deg = np.any(deg)
     for u in prange(nu):
         s = raw_ptr[u]
         o = indptr[u]
-        for a in range(count[u + 1]):
-            col = cols[s + a]
-            if col != u and deg[col]:
-                vals[s + a] = 0.0
-            indices[o + a] = col
-            data[o + a] = vals[s + a]
+        c = count[u + 1]
+        if any_deg:
+            for a in range(c):
+                col = cols[s + a]
+                if col != u and deg[col]:
+                    vals[s + a] = 0.0
+        _copy_run(cols, vals, s, indices, data, o, c)
         if not extras:
             continue
         du = abs(dval[u])
@@ -278,7 +289,7 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
         dpos = -1
         lump = 0.0
         rs = 0.0
-        for a in range(count[u + 1]):
+        for a in range(c):
             col = cols[s + a]
             val = vals[s + a]
             rs += val
@@ -299,10 +310,7 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
         fcount[u + 1] = m - s
     fptr = np.cumsum(fcount)
     for u in prange(nu if extras else 0):
-        s = raw_ptr[u]
-        for a in range(fcount[u + 1]):
-            fidx[fptr[u] + a] = cols[s + a]
-            fdat[fptr[u] + a] = vals[s + a]
+        _copy_run(cols, vals, raw_ptr[u], fidx, fdat, fptr[u], fcount[u + 1])
     return indptr, b, fptr, dinv, adiag, rowsum, deg
 
 
