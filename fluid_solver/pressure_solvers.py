@@ -141,6 +141,26 @@ def _gauss_seidel_body(ptr, idx, dat, dinv, x, b, xold, nblock, backward):
                 x[i] += s * dinv[i]
 
 
+def _gauss_seidel_zero_body(ptr, idx, dat, dinv, x, b, nblock):
+    """The forward sweep of _gauss_seidel_body from x = 0 (a V-cycle's pre-smoothing): only
+    the entries left of the diagonal inside the row's block see a value that is not zero yet,
+    and the columns are sorted (``_csr_parts`` sorts every level), so each row stops at its
+    diagonal: half the entries read, no copy of x, the same result."""
+    n = x.shape[0]
+    for c in prange(nblock):
+        lo = c * n // nblock
+        hi = (c + 1) * n // nblock
+        for i in range(lo, hi):
+            s = b[i]
+            for k in range(ptr[i], ptr[i + 1]):
+                j = idx[k]
+                if j >= i:
+                    break
+                if j >= lo:
+                    s -= dat[k] * x[j]
+            x[i] = s * dinv[i]
+
+
 def _jacobi_body(ptr, idx, dat, dinv, x, b, xold, omega):
     """One damped Jacobi sweep x += omega D^-1 (b - A x)."""
     n = x.shape[0]
@@ -174,6 +194,8 @@ _residual_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_resid
 _residual_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_residual_body)
 _gs_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
 _gs_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
+_gs0_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_zero_body)
+_gs0_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_zero_body)
 _jacobi_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
 _jacobi_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
 _dot = njit(cache=True, parallel=True, fastmath=FASTMATH)(_dot_body)
@@ -280,6 +302,19 @@ def _smooth(ptr, idx, dat, dinv, x, b, xold, smoother, nblock, backward):
 
 
 @njit(cache=True)
+def _smooth_from_zero(ptr, idx, dat, dinv, x, b, xold, smoother, nblock):
+    """x = the pre-smoothing of _smooth from x = 0."""
+    if smoother == 0:
+        if x.shape[0] >= PARALLEL_MIN_ROWS:
+            _gs0_par(ptr, idx, dat, dinv, x, b, nblock)
+        else:
+            _gs0_ser(ptr, idx, dat, dinv, x, b, 1)
+    else:
+        x[:] = 0.0
+        _smooth(ptr, idx, dat, dinv, x, b, xold, smoother, nblock, False)
+
+
+@njit(cache=True)
 def _dense_apply(C, x, y):
     m = C.shape[0]
     for i in range(m):
@@ -301,9 +336,7 @@ def _vcycle(fine, trans, coarse, r, z, nblock):
      p_po, p_ptr, p_no, p_idx, p_dat, r_po, r_ptr, r_no, r_idx, r_dat,
      cinv, xs, bs, rs, xoldc, smoother) = coarse
     nl = sizes.shape[0]             # coarse levels
-    for i in range(z.shape[0]):
-        z[i] = 0.0
-    _smooth(ptr, idx, dat, dinv, z, r, xold, smoother, nblock, False)
+    _smooth_from_zero(ptr, idx, dat, dinv, z, r, xold, smoother, nblock)
     _residual(ptr, idx, dat, z, r, res)
     b1 = bs[voff[0]:voff[1]]
     _spmv(rp, ri, rd, res, b1)
@@ -313,12 +346,11 @@ def _vcycle(fine, trans, coarse, r, z, nblock):
         x = xs[lo:lo + n]
         b = bs[lo:lo + n]
         rr = rs[lo:lo + n]
-        x[:] = 0.0
         Ap = a_ptr[a_po[c]:a_po[c + 1]]
         Ai = a_idx[a_no[c]:a_no[c + 1]]
         Ad = a_dat[a_no[c]:a_no[c + 1]]
         dv = dinvc[lo:lo + n]
-        _smooth(Ap, Ai, Ad, dv, x, b, xoldc[:n], smoother, nblock, False)
+        _smooth_from_zero(Ap, Ai, Ad, dv, x, b, xoldc[:n], smoother, nblock)
         _residual(Ap, Ai, Ad, x, b, rr)
         Rp = r_ptr[r_po[c]:r_po[c + 1]]
         Ri = r_idx[r_no[c]:r_no[c + 1]]
