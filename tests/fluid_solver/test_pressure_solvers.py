@@ -166,6 +166,48 @@ def test_vcycle_is_symmetric():
     assert abs(Mr @ s - r @ Ms) <= 1e-12 * abs(Mr @ s)
 
 
+def _hybrid_gauss_seidel(A, b, x, nblock, backward):
+    """Reference sweep: Gauss-Seidel inside nblock contiguous row blocks, the values at the
+    start of the sweep across them."""
+    n = len(b)
+    x = x.copy()
+    old = x.copy()
+    for c in range(nblock):
+        lo, hi = c * n // nblock, (c + 1) * n // nblock
+        for i in (range(hi - 1, lo - 1, -1) if backward else range(lo, hi)):
+            cols = A.indices[A.indptr[i]:A.indptr[i + 1]]
+            vals = A.data[A.indptr[i]:A.indptr[i + 1]]
+            inside = (cols >= lo) & (cols < hi)
+            s = b[i] - vals[inside] @ x[cols[inside]] - vals[~inside] @ old[cols[~inside]]
+            x[i] += s / A[i, i]
+    return x
+
+
+@pytest.mark.parametrize("n", [20, 60])     # 400 rows: serial sweeps; 3600: parallel
+def test_gauss_seidel_sweeps_match_the_hybrid_reference(n):
+    """The V-cycle's sweeps (forward from zero, which stops each row at its diagonal; forward
+    and backward from any x) against _hybrid_gauss_seidel, on a nonsymmetric PPE-like matrix."""
+    from fluid_solver.pressure_solvers import (PARALLEL_MIN_ROWS, _inverse_diagonal,
+                                               _nblock, _smooth, _smooth_from_zero)
+    A = ppe_like(n, symmetric=False, seed=3)
+    m = A.shape[0]
+    nblock = _nblock() if m >= PARALLEL_MIN_ROWS else 1
+    ptr, idx, dat = A.indptr.astype(np.int64), A.indices.astype(np.int32), A.data
+    dinv = _inverse_diagonal(ptr, idx, dat)
+    rng = np.random.default_rng(4)
+    b, x0 = rng.standard_normal((2, m))
+    scratch = np.empty(m)
+    z = np.full(m, np.nan)                   # overwritten, not read
+    _smooth_from_zero(ptr, idx, dat, dinv, z, b, scratch, 0, nblock)
+    np.testing.assert_allclose(z, _hybrid_gauss_seidel(A, b, np.zeros(m), nblock, False),
+                               rtol=1e-12, atol=1e-12 * np.abs(z).max())
+    for backward in (False, True):
+        x = x0.copy()
+        _smooth(ptr, idx, dat, dinv, x, b, scratch, 0, nblock, backward)
+        np.testing.assert_allclose(x, _hybrid_gauss_seidel(A, b, x0, nblock, backward),
+                                   rtol=1e-12, atol=1e-12 * np.abs(x).max())
+
+
 def test_lagged_hierarchy_after_renumbering_and_a_new_unknown():
     n = 70
     A0 = ppe_like(n)
