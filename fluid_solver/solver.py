@@ -72,7 +72,7 @@ SPARSE_EIGENVALUE = 0.55
 #: scan the band 0.2-0.75 of the same eigenvalue)
 UMBRELLA_EIGENVALUE = 0.75
 #: splashes may rise at this many times the flow speed scale (see FluidSolver._domain_box)
-SPLASH_SPEED_FACTOR = 2.0
+SPLASH_SPEED_FACTOR = 3.0
 #: particles with lambda_min below this (splashes, lone particles, one-layer films) are not
 #: shifted: their shifting direction and their field-correction gradient are meaningless
 SPLASH_EIGENVALUE = 0.3
@@ -270,8 +270,12 @@ class FluidSolver:
         by a one-step kick): 5.0-7.0 m/s from a 2.6 m/s bore in the K&O dam break at L/dx = 20
         and 40, 2.2 times the slug speed when a water slug hits a wall flat.  Their tips rose to
         9-18 L, above the former box top (6 L), which stopped the run at t* = 5; with a taller
-        box it reached t* = 10 (same front, mass exact, no particle through a wall).  The box
-        still stops leaks and runaway particles."""
+        box it reached t* = 10 (same front, mass exact, no particle through a wall).  With the
+        factor at 2 (a rise of 8 H), the front particle of the wall-impact benchmark (dx 0.01 m,
+        H 0.3 m, cfl 0.18, ``benchmarks/robustness.py --impact``) came into the wall corner at
+        4.2 m/s and left it upward at 7.4 m/s three steps later, 2.15 times the Ritter speed; in
+        free flight it reached 2.69 m (9 H) and stopped the run.  At 3 (18 H) the box still
+        stops leaks and runaway particles."""
         pts = [x_fluid]
         if self.params.tank is not None:
             pts.append(np.array([self.params.tank.lower, self.params.tank.upper], dtype=float))

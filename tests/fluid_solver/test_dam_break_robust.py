@@ -195,19 +195,20 @@ def test_the_top_of_a_jet_falling_into_a_corner_is_free_surface():
 
 def test_a_splash_above_the_open_top_is_not_a_blow_up():
     """A particle thrown out of an open tank is in free flight: wall jets rise at about twice the
-    bore speed (5-6.5 m/s in the K&O dam break, tips up to 9-18 L); the domain box allows the rise
-    of twice the Ritter front speed, 8 H above the fluid, and still stops a runaway particle."""
+    bore speed (5-6.5 m/s in the K&O dam break, tips up to 9-18 L; 7.4 m/s, 2.15 times the
+    Ritter speed, in the wall-impact benchmark); the domain box allows the rise of three times
+    the Ritter front speed, 18 H above the fluid, and still stops a runaway particle."""
     params = FluidParams(dx=0.025, tank=TankParams(lower=(0.0, 0.0), upper=(1.0, 0.5)),
                          blocks=(BlockParams(lower=(0.0, 0.0), upper=(L, H)),))
     s = FluidSolver(params=params, dimension=2, gravity=(0.0, -G), dt=1e-3)
     lo, hi = s._domain
-    assert hi[1] == pytest.approx(H - 0.5 * params.dx + 8.0 * H)
+    assert hi[1] == pytest.approx(H - 0.5 * params.dx + 18.0 * H)
     i = s.n_fluid - 1                 # top right particle, thrown up to 2 m at 3 m/s
     s.x[i] = (0.5, 2.0)
     s.v[i] = (0.0, 3.0)
     s.advance()
     assert s.monitor("particles_outside") == 0
-    s.x[i] = (0.5, 10.0)
+    s.x[i] = (0.5, 20.0)
     with pytest.raises(FluidBlowUp, match="left the domain"):
         s.advance()
 
