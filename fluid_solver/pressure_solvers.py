@@ -186,18 +186,18 @@ def _scale_body(x, d, y):
         y[i] = d[i] * x[i]
 
 
-_spmv_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_spmv_body)
-_spmv_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_spmv_body)
-_spmv_add_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_spmv_add_body)
-_spmv_add_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_spmv_add_body)
-_residual_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_residual_body)
-_residual_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_residual_body)
-_gs_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
-_gs_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_body)
-_gs0_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_zero_body)
-_gs0_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_gauss_seidel_zero_body)
-_jacobi_par = njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
-_jacobi_ser = njit(cache=True, fastmath=FASTMATH_GATHER)(_jacobi_body)
+def _parallel_and_serial(body):
+    """The kernel compiled twice: parallel (fine levels) and serial (small coarse levels)."""
+    return (njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)(body),
+            njit(cache=True, fastmath=FASTMATH_GATHER)(body))
+
+
+_spmv_par, _spmv_ser = _parallel_and_serial(_spmv_body)
+_spmv_add_par, _spmv_add_ser = _parallel_and_serial(_spmv_add_body)
+_residual_par, _residual_ser = _parallel_and_serial(_residual_body)
+_gs_par, _gs_ser = _parallel_and_serial(_gauss_seidel_body)
+_gs0_par, _gs0_ser = _parallel_and_serial(_gauss_seidel_zero_body)
+_jacobi_par, _jacobi_ser = _parallel_and_serial(_jacobi_body)
 _dot = njit(cache=True, parallel=True, fastmath=FASTMATH)(_dot_body)
 _scale = njit(cache=True, parallel=True)(_scale_body)
 
