@@ -107,38 +107,34 @@ def _residual_body(ptr, idx, dat, x, b, r):
         r[i] = s
 
 
+@njit(cache=True, inline="always")
+def _gauss_seidel_row(i, ptr, idx, dat, dinv, x, b, xold, lo, hi, backward):
+    """Row i of a sweep in the block [lo, hi).  A backward sweep also reads the row backward,
+    so that it walks the matrix in descending address order: with rows backward but entries
+    forward it took 16-18 ms against 4-6 ms forward (3D 100k fine level, 34 entries per row)."""
+    s = b[i]
+    first, stop, step = (ptr[i + 1] - 1, ptr[i] - 1, -1) if backward else (ptr[i], ptr[i + 1], 1)
+    for k in range(first, stop, step):
+        j = idx[k]
+        if j >= lo and j < hi:
+            s -= dat[k] * x[j]
+        else:
+            s -= dat[k] * xold[j]
+    x[i] += s * dinv[i]
+
+
 def _gauss_seidel_body(ptr, idx, dat, dinv, x, b, xold, nblock, backward):
     """One hybrid Gauss-Seidel sweep: Gauss-Seidel inside ``nblock`` contiguous row blocks,
-    Jacobi (values at the start of the sweep) across blocks; deterministic for a given nblock.
-    The backward sweep also reads each row backward, so that the whole sweep walks the matrix
-    in descending address order: with rows backward but entries forward it took 16-18 ms
-    against 4-6 ms forward (3D 100k fine level, 34 entries per row)."""
+    Jacobi (values at the start of the sweep) across blocks; deterministic for a given nblock."""
     n = x.shape[0]
     for i in prange(n):
         xold[i] = x[i]
     for c in prange(nblock):
         lo = c * n // nblock
         hi = (c + 1) * n // nblock
-        if backward:
-            for i in range(hi - 1, lo - 1, -1):
-                s = b[i]
-                for k in range(ptr[i + 1] - 1, ptr[i] - 1, -1):
-                    j = idx[k]
-                    if j >= lo and j < hi:
-                        s -= dat[k] * x[j]
-                    else:
-                        s -= dat[k] * xold[j]
-                x[i] += s * dinv[i]
-        else:
-            for i in range(lo, hi):
-                s = b[i]
-                for k in range(ptr[i], ptr[i + 1]):
-                    j = idx[k]
-                    if j >= lo and j < hi:
-                        s -= dat[k] * x[j]
-                    else:
-                        s -= dat[k] * xold[j]
-                x[i] += s * dinv[i]
+        for t in range(hi - lo):
+            i = hi - 1 - t if backward else lo + t
+            _gauss_seidel_row(i, ptr, idx, dat, dinv, x, b, xold, lo, hi, backward)
 
 
 def _gauss_seidel_zero_body(ptr, idx, dat, dinv, x, b, nblock):
