@@ -485,18 +485,18 @@ def field_rows(nl, f, who):
 
 @njit(cache=True, inline="always")
 def _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, dim, out):
-    acc = np.zeros(dim)
+    """Row i of _gradient; scalar sums (no array per row; pair_vector pads d[2] = 0 in 2D)."""
+    fi = f[i]
+    a0 = a1 = a2 = 0.0
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
         d = pair_vector(x, box, i, j, dim)
-        c = vol[j] * (f[j] - f[i]) * gf[p]
-        for a in range(dim):
-            acc[a] += c * d[a]
+        c = vol[j] * (f[j] - fi) * gf[p]
+        a0 += c * d[0]
+        a1 += c * d[1]
+        a2 += c * d[2]
     for a in range(dim):
-        s = 0.0
-        for b in range(dim):
-            s += L[i, a, b] * acc[b]
-        out[i, a] = s
+        out[i, a] = L[i, a, 0] * a0 + L[i, a, 1] * a1 + (L[i, a, 2] * a2 if dim == 3 else 0.0)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH_GATHER)
@@ -644,19 +644,36 @@ def gradient_tensor(nl, gw, vol, L, v):
 
 @njit(cache=True, inline="always")
 def _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
-    acc = np.zeros((dim, dim))     # sum_j V_j gw_a (v_j - v_i)_b
+    """Row i of _divergence: sum_ab L_i[a, b] acc[b, a], acc[c, e] = sum_j V_j gw_c (v_j -
+    v_i)_e, in scalar sums a_ce (an array per row cost the 2D 25k pass 1.34 against 0.88 ms)."""
+    vi0 = v[i, 0]
+    vi1 = v[i, 1]
+    vi2 = v[i, 2] if dim == 3 else 0.0
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
         d = pair_vector(x, box, i, j, dim)
         vf = vol[j] * gf[p]
-        for a in range(dim):
-            g = vf * d[a]
-            for b in range(dim):
-                acc[a, b] += g * (v[j, b] - v[i, b])
-    s = 0.0
-    for a in range(dim):
-        for b in range(dim):
-            s += L[i, a, b] * acc[b, a]
+        u0 = v[j, 0] - vi0
+        u1 = v[j, 1] - vi1
+        g0 = vf * d[0]
+        g1 = vf * d[1]
+        a00 += g0 * u0
+        a01 += g0 * u1
+        a10 += g1 * u0
+        a11 += g1 * u1
+        if dim == 3:
+            u2 = v[j, 2] - vi2
+            g2 = vf * d[2]
+            a02 += g0 * u2
+            a12 += g1 * u2
+            a20 += g2 * u0
+            a21 += g2 * u1
+            a22 += g2 * u2
+    s = L[i, 0, 0] * a00 + L[i, 0, 1] * a10 + L[i, 1, 0] * a01 + L[i, 1, 1] * a11
+    if dim == 3:
+        s += (L[i, 0, 2] * a20 + L[i, 1, 2] * a21 + L[i, 2, 0] * a02 + L[i, 2, 1] * a12
+              + L[i, 2, 2] * a22)
     out[i] = s
 
 
