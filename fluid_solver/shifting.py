@@ -43,7 +43,7 @@ def _shift_from_gradient(i, gc, v, dt, h, dim, cap, surface, near, L, A, uref, w
     for a in range(dim):
         speed += v[i, a] * v[i, a]
     D = A * h * (np.sqrt(speed) if uref < 0.0 else uref) * dt
-    dr = np.empty(dim)
+    dr = out[i]                             # (a view: no array per particle)
     for a in range(dim):
         dr[a] = -D * gc[a]
     if surface[i] or near[i]:               # remove the normal part: (I - n n)
@@ -80,7 +80,7 @@ def _shift_from_gradient(i, gc, v, dt, h, dim, cap, surface, near, L, A, uref, w
     mag = np.sqrt(mag)
     scale = cap / mag if mag > cap else 1.0
     for a in range(dim):
-        out[i, a] = dr[a] * scale
+        dr[a] *= scale
 
 
 @njit(cache=True, inline="always")
