@@ -645,7 +645,8 @@ def gradient_tensor(nl, gw, vol, L, v):
 @njit(cache=True, inline="always")
 def _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     """Row i of _divergence: sum_ab L_i[a, b] acc[b, a], acc[c, e] = sum_j V_j gw_c (v_j -
-    v_i)_e, in scalar sums a_ce (an array per row cost the 2D 25k pass 1.34 against 0.88 ms)."""
+    v_i)_e, in scalar sums a_ce (an array per row: the 2D 25k pass 1.31-1.34 against 0.74-0.88
+    ms)."""
     vi0 = v[i, 0]
     vi1 = v[i, 1]
     vi2 = v[i, 2] if dim == 3 else 0.0
