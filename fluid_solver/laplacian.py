@@ -64,40 +64,32 @@ def _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim):
     dim is a literal 2 or 3 (see _full_inverse_row); the pair vectors come from the positions
     xpos (neighbours.pair_vector), gw = F x_ij from the factors gf (operators.KernelGradients).
     """
-    b = np.zeros(dim)
+    b0 = b1 = b2 = 0.0          # b (scalars: no array per row)
     den = 0.0                   # sum_j V_j F_ij r^2 = sum_j V_j x_ij . gw_ij
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
         d = pair_vector(xpos, box, i, j, dim)
-        f = gf[p]
-        v = vol[j]
-        xg = 0.0
-        for a in range(dim):
-            g = f * d[a]
-            b[a] += v * g
-            xg += d[a] * g
-        den += v * xg
+        vf = vol[j] * gf[p]
+        b0 += vf * d[0]
+        b1 += vf * d[1]
+        b2 += vf * d[2]
+        den += vf * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     if den <= 0.0:
         for p in range(ptr[i], ptr[i + 1]):
             w[p] = 0.0
         return
-    bl = np.zeros(dim)          # L_i^T b, so that b . (L_i gw) = bl . gw
-    for a in range(dim):
-        for c in range(dim):
-            bl[c] += b[a] * L[i, a, c]
+    # L_i^T b, so that b . (L_i gw) = bl . gw (d[2] = 0 in 2D)
+    bl0 = b0 * L[i, 0, 0] + b1 * L[i, 1, 0] + (b2 * L[i, 2, 0] if dim == 3 else 0.0)
+    bl1 = b0 * L[i, 0, 1] + b1 * L[i, 1, 1] + (b2 * L[i, 2, 1] if dim == 3 else 0.0)
+    bl2 = (b0 * L[i, 0, 2] + b1 * L[i, 1, 2] + b2 * L[i, 2, 2]) if dim == 3 else 0.0
     c0 = 2.0 * dim / den
     for p in range(ptr[i], ptr[i + 1]):
         j = idx[p]
         d = pair_vector(xpos, box, i, j, dim)
         f = gf[p]
-        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-        xg = 0.0
-        bg = 0.0
-        for a in range(dim):
-            g = f * d[a]
-            xg += d[a] * g
-            bg += bl[a] * g
-        w[p] = c0 * vol[j] * (xg / r2 - bg) if r2 > 0.0 else 0.0
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]      # (x_ij . gw_ij / r^2 = F_ij)
+        bg = f * (bl0 * d[0] + bl1 * d[1] + bl2 * d[2])
+        w[p] = c0 * vol[j] * (f - bg) if r2 > 0.0 else 0.0
 
 
 @njit(cache=True, inline="always")
