@@ -20,8 +20,9 @@ is the period; positions outside it are wrapped for the cell lookup, and the per
 least twice the search radius (otherwise the minimum image is ambiguous).
 
 Algorithm: counting sort of the particles into cells of edge >= radius / 2; per query particle,
-the number of candidates in its 5^dim cell block (an exact bound on its neighbours); one
-branch-free distance pass over the candidates (read contiguously from cell-sorted positions)
+the number of candidates in its 5^dim cell block (a bound on its neighbours); one branch-free
+distance pass over the candidates of the cells that the query's sphere reaches (read
+contiguously from cell-sorted positions)
 that writes the hits of each thread's chunk of rows one after the other; the chunks are then
 moved together into the CSR list.  Each distance is tested once.  Sorting the particle arrays
 with ``cell_sort_order`` every few steps roughly halves the build time in 3D (better locality
@@ -298,8 +299,8 @@ def _min_image(d, periodic, length):
 
 
 @njit(cache=True, parallel=True)
-def _scan(xs, rank, c, nc, per, length, start, m, n_query, radius, cand_ptr, order, buf,
-          count, bounds):
+def _scan(xs, rank, c, nc, per, lo, length, cell, start, m, n_query, radius, cand_ptr, order,
+          buf, count, bounds):
     """One distance test per candidate: the rows order[s] of the neighbours of the query
     particles go to buf, their number per query i to count[i + 1]; order[s] is read in the
     candidates' contiguous order here, where a gather pass would read it at random (3D 100k:
@@ -313,38 +314,86 @@ def _scan(xs, rank, c, nc, per, length, start, m, n_query, radius, cand_ptr, ord
 
     xs: the positions padded to 3 columns, in cell order (_cell_ordered), so the candidates
     of a run of cells along x are read contiguously; rank[i]: the position of row i in xs.
-    The loop body is branch-free (buf[k] is always written, k advances on a hit).
+    The loop body is branch-free (buf[k] is always written, k advances on a hit).  Rows of
+    cells that the support sphere of the query cannot reach are skipped, and each row's run of
+    cells is cut to the sphere's x extent over that row (_scan_row): 3D 100k, 42.5 M
+    candidates became 27.6 M (the same pairs, in the same order).  The candidate loop indexes
+    with unsigned integers: numba then emits no negative-index wraparound, and the loop body
+    shrank from ~25 to ~15 instructions.  The scan of that search went from 58-60 to 40-43 ms
+    (2 threads; 112 -> 80 ms on one).
     """
     r2max = radius * radius
     anyper = per[0] or per[1] or per[2]
     for q in prange(bounds.shape[0] - 1):
         k = cand_ptr[bounds[q]]
+        cut = np.empty(2 * (2 * m + 1) ** 2, dtype=np.int64)
         for i in range(bounds[q], bounds[q + 1]):
-            k = _scan_row(i, xs, rank, c, nc, per, length, start, m, r2max, anyper, order,
-                          buf, count, k)
+            k = _scan_row(i, xs, rank, c, nc, per, lo, length, cell, start, m, r2max, anyper,
+                          order, buf, count, k, cut)
 
 
 @njit(cache=True, inline="always")
-def _scan_row(i, xs, rank, c, nc, per, length, start, m, r2max, anyper, order, buf, count, k):
-    """The neighbours of query i into buf[k:] (see _scan); returns the position after them."""
+def _gap(s, k, cell):
+    """Distance from coordinate s (from the grid origin) to cell k's interval [k, k + 1) cell,
+    0 inside, less a margin of 1e-9 cell for the round-off of the cell lookup."""
+    return max(k * cell - s, s - (k + 1) * cell, 0.0) - 1e-9 * cell
+
+
+@njit(cache=True, inline="always")
+def _sphere_x_cells(s, rem, cell):
+    """The cells along x that the sphere's chord of half-length sqrt(rem) around coordinate s
+    reaches (first, last), with the margin of _gap."""
+    rx = np.sqrt(rem) + 1e-9 * cell
+    return np.int64(np.floor((s - rx) / cell)), np.int64(np.floor((s + rx) / cell))
+
+
+@njit(cache=True, inline="always")
+def _scan_row(i, xs, rank, c, nc, per, lo, length, cell, start, m, r2max, anyper, order, buf,
+              count, k, cut):
+    """The neighbours of query i into buf[k:] (see _scan); returns the position after them.
+    A row of cells (y, z) is skipped when its distance from the query in y and z reaches the
+    radius; on open x the row's run is cut to the cells that the sphere's chord over the row
+    reaches.  (Periodic axes are not pruned: their distance is a minimum image.)  The cuts of
+    all rows are computed first, into ``cut`` (scratch, 2 (2 m + 1)^2): computed row by row,
+    the chain gap -> sqrt -> run bounds stalled each row behind the previous row's mispredicted
+    loop exit, and the scan took longer with 35 % fewer candidates."""
     si = rank[i]
     xi0 = xs[si, 0]
     xi1 = xs[si, 1]
     xi2 = xs[si, 2]
     la, ha, lb, hb, l1, n1, l2, n2 = _stencil(c[i], nc, per, m)
+    for a2 in range(n2):
+        g2 = 0.0 if per[2] else max(_gap(xi2 - lo[2], (l2 + a2) % nc[2], cell[2]), 0.0)
+        for a1 in range(n1):
+            g1 = 0.0 if per[1] else max(_gap(xi1 - lo[1], (l1 + a1) % nc[1], cell[1]), 0.0)
+            rem = r2max - g1 * g1 - g2 * g2
+            ra, rb = la, ha
+            if not per[0]:
+                fa, fb = _sphere_x_cells(xi0 - lo[0], max(rem, 0.0), cell[0])
+                ra, rb = max(ra, fa), min(rb, fb)
+            if rem <= 0.0:
+                ra, rb = 0, -1
+            cut[2 * (a2 * n1 + a1)] = ra
+            cut[2 * (a2 * n1 + a1) + 1] = rb
     k0 = k
+    ku = np.uint64(k)
+    siu = np.uint64(si)
     for a2 in range(n2):
         c2 = (l2 + a2) % nc[2]
         for a1 in range(n1):
             row = (c2 * nc[1] + (l1 + a1) % nc[1]) * nc[0]
+            ra = cut[2 * (a2 * n1 + a1)]
+            rb = cut[2 * (a2 * n1 + a1) + 1]
             for run in range(2):
                 if run == 0:
-                    s0, s1 = start[row + la], start[row + ha + 1]
+                    s0, s1 = start[row + ra], start[row + rb + 1]
+                    if rb < ra:
+                        s1 = s0
                 elif hb >= lb:
                     s0, s1 = start[row + lb], start[row + hb + 1]
                 else:
                     break
-                for s in range(s0, s1):
+                for s in range(np.uint64(s0), np.uint64(s1)):
                     d0 = xs[s, 0] - xi0
                     d1 = xs[s, 1] - xi1
                     d2 = xs[s, 2] - xi2
@@ -352,9 +401,10 @@ def _scan_row(i, xs, rank, c, nc, per, length, start, m, r2max, anyper, order, b
                         d0 = _min_image(d0, per[0], length[0])
                         d1 = _min_image(d1, per[1], length[1])
                         d2 = _min_image(d2, per[2], length[2])
-                    hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != si)
-                    buf[k] = order[s]
-                    k += 1 if hit else 0
+                    hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != siu)
+                    buf[ku] = order[s]
+                    ku += np.uint64(1) if hit else np.uint64(0)
+    k = np.int64(ku)
     count[i + 1] = k - k0
     return k
 
@@ -404,7 +454,7 @@ def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
     ptr = np.zeros(n_query + 1, dtype=np.int64)
     nchunk = max(min(numba.get_num_threads(), n_query), 1)
     bounds = (np.arange(nchunk + 1) * n_query) // nchunk
-    _scan(xs, rank, c, nc, per, length, start, _PER_RADIUS, n_query, float(radius),
+    _scan(xs, rank, c, nc, per, lo, length, cell, start, _PER_RADIUS, n_query, float(radius),
           cand_ptr, order, buf, ptr, bounds)
     np.cumsum(ptr, out=ptr)
     _close_gaps(buf, ptr, cand_ptr, bounds)

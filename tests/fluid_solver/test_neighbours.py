@@ -47,6 +47,27 @@ def test_matches_kdtree_with_ghost_candidates(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_neighbours_on_the_faces_of_unreached_cells_are_found(dim):
+    """The search skips the cell rows and x cells that a query's support sphere does not
+    reach.  Here every candidate lies on cell faces (cells of edge exactly radius / 2) and the
+    queries sit 1e-13 off the lattice, so that neighbours at r = radius - 1e-13 lie on the near
+    face of a cell two cells away, the first cell the pruning could wrongly skip."""
+    c, n = 0.125, 8
+    axes = [np.arange(n) * c] * dim
+    lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    x = np.concatenate([lattice + 1e-13, lattice])        # queries first
+    radius = 2.0 * c
+    nl = build_neighbours(x, len(lattice), radius, lower=[0.0] * dim,
+                          upper=[(n - 1) * c + 2e-13] * dim)
+    d = np.linalg.norm(x[None, :, :] - x[:len(lattice), None, :], axis=2)
+    got = as_sets(nl)
+    for i in range(len(lattice)):
+        ref = set(np.flatnonzero(d[i] < radius).tolist()) - {i}
+        assert got[i] == ref, f"particle {i}"
+    assert np.any(np.isclose(d[d < radius], radius - 1e-13, rtol=0, atol=1e-15))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_periodic_matches_kdtree_boxsize(dim):
     length = 1.0
     x, dx = jittered(12 if dim == 2 else 7, dim, length=length, seed=3)
