@@ -79,13 +79,17 @@ METHODS = ("bicgstab", "cg", "gmres")
 
 # ----------------------------------------------------------------------------- numba kernels
 # Each kernel body is compiled twice: parallel (fine levels) and serial (small coarse levels).
+# The loops over the entries index with unsigned integers (np.uint64): with a signed index
+# numba adds a negative-index wraparound (a sign test and an add) to every a[k] and x[idx[k]],
+# a third of the loop's instructions.  3D 100k PPE, 2 threads: product 5.2 -> 3.45 ms.  (An
+# unsigned value must not meet a signed one in arithmetic: numba would make both float64.)
 
 def _spmv_body(ptr, idx, dat, x, y):
     """y = A x."""
     for i in prange(y.shape[0]):
         s = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            s += dat[k] * x[idx[k]]
+        for k in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            s += dat[k] * x[np.uint64(idx[k])]
         y[i] = s
 
 
@@ -93,8 +97,8 @@ def _spmv_add_body(ptr, idx, dat, x, y):
     """y += A x."""
     for i in prange(y.shape[0]):
         s = 0.0
-        for k in range(ptr[i], ptr[i + 1]):
-            s += dat[k] * x[idx[k]]
+        for k in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            s += dat[k] * x[np.uint64(idx[k])]
         y[i] += s
 
 
@@ -102,8 +106,8 @@ def _residual_body(ptr, idx, dat, x, b, r):
     """r = b - A x."""
     for i in prange(r.shape[0]):
         s = b[i]
-        for k in range(ptr[i], ptr[i + 1]):
-            s -= dat[k] * x[idx[k]]
+        for k in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            s -= dat[k] * x[np.uint64(idx[k])]
         r[i] = s
 
 
@@ -113,10 +117,12 @@ def _gauss_seidel_row(i, ptr, idx, dat, dinv, x, b, xold, lo, hi, backward):
     so that it walks the matrix in descending address order: with rows backward but entries
     forward it took 16-18 ms against 4-6 ms forward (3D 100k fine level, 34 entries per row)."""
     s = b[i]
-    first, stop, step = (ptr[i + 1] - 1, ptr[i] - 1, -1) if backward else (ptr[i], ptr[i + 1], 1)
-    for k in range(first, stop, step):
-        j = idx[k]
-        if j >= lo and j < hi:
+    first, step = (ptr[i + 1] - 1, -1) if backward else (ptr[i], 1)
+    ulo, uhi = np.uint64(lo), np.uint64(hi)
+    for t in range(ptr[i + 1] - ptr[i]):
+        k = np.uint64(first + step * t)
+        j = np.uint64(idx[k])
+        if j >= ulo and j < uhi:
             s -= dat[k] * x[j]
         else:
             s -= dat[k] * xold[j]
@@ -146,13 +152,15 @@ def _gauss_seidel_zero_body(ptr, idx, dat, dinv, x, b, nblock):
     for c in prange(nblock):
         lo = c * n // nblock
         hi = (c + 1) * n // nblock
+        ulo = np.uint64(lo)
         for i in range(lo, hi):
             s = b[i]
-            for k in range(ptr[i], ptr[i + 1]):
-                j = idx[k]
-                if j >= i:
+            ui = np.uint64(i)
+            for k in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+                j = np.uint64(idx[k])
+                if j >= ui:
                     break
-                if j >= lo:
+                if j >= ulo:
                     s -= dat[k] * x[j]
             x[i] = s * dinv[i]
 
@@ -164,8 +172,8 @@ def _jacobi_body(ptr, idx, dat, dinv, x, b, xold, omega):
         xold[i] = x[i]
     for i in prange(n):
         s = b[i]
-        for k in range(ptr[i], ptr[i + 1]):
-            s -= dat[k] * xold[idx[k]]
+        for k in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            s -= dat[k] * xold[np.uint64(idx[k])]
         x[i] = xold[i] + omega * s * dinv[i]
 
 
