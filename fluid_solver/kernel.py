@@ -35,6 +35,13 @@ FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 #: gather a row into contiguous scratch first (pair_geometry, the Laplacian weights, shifting)
 #: keep FASTMATH: their sums run over the scratch, and vectorised they are faster.
 FASTMATH_GATHER = {"contract", "nsz", "arcp"}
+# The pair loops and the sparse kernels index with unsigned integers: ``for p in
+# range(np.uint64(ptr[i]), np.uint64(ptr[i + 1]))``, ``j = np.uint64(idx[p])``.  With a signed
+# index numba adds a negative-index wraparound (sign test and add) to every a[p] and x[j],
+# which LLVM cannot remove when the index is loaded from memory: a third of the instructions
+# of the CSR product, whose time went from 5.2 to 3.45 ms (3D 100k, 2 threads), and of the
+# neighbour scan.  An unsigned value must not meet a signed one in arithmetic (numba makes
+# both float64, and a float index fails to compile); comparisons then compare floats.
 KERNELS = {"wendland_c2": WENDLAND_C2, "quintic_spline": QUINTIC_SPLINE}
 
 

@@ -66,8 +66,8 @@ def _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim):
     """
     b0 = b1 = b2 = 0.0          # b (scalars: no array per row)
     den = 0.0                   # sum_j V_j F_ij r^2 = sum_j V_j x_ij . gw_ij
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[p])
         d = pair_vector(xpos, box, i, j, dim)
         vf = vol[j] * gf[p]
         b0 += vf * d[0]
@@ -83,8 +83,8 @@ def _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim):
     bl1 = b0 * L[i, 0, 1] + b1 * L[i, 1, 1] + (b2 * L[i, 2, 1] if dim == 3 else 0.0)
     bl2 = (b0 * L[i, 0, 2] + b1 * L[i, 1, 2] + b2 * L[i, 2, 2]) if dim == 3 else 0.0
     c0 = 2.0 * dim / den
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[p])
         d = pair_vector(xpos, box, i, j, dim)
         f = gf[p]
         r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]      # (x_ij . gw_ij / r^2 = F_ij)
@@ -156,10 +156,11 @@ def _gather_row(i, ptr, idx, xpos, box, gf, vol, L, h, s, dim):
     inv_h = 1.0 / h
     p0 = ptr[i]
     m = ptr[i + 1] - p0
-    for k in range(m):
-        j = idx[p0 + k]
+    for k in range(m):      # (unsigned gathers, kernel.py; k signed for the sums after)
+        pk = np.uint64(p0 + k)
+        j = np.uint64(idx[pk])
         d = pair_vector(xpos, box, i, j, dim)
-        f = gf[p0 + k]
+        f = gf[pk]
         v = vol[j]
         g0 = f * d[0]
         g1 = f * d[1]
@@ -443,8 +444,8 @@ def _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative
 @njit(cache=True, inline="always")
 def _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim):
     """Morris weights of row i: 2 V_j (x_ij . gw_ij) / (r^2 + eta^2)."""
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[p])
         d = pair_vector(xpos, box, i, j, dim)
         f = gf[p]
         xg = 0.0

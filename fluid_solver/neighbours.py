@@ -116,7 +116,10 @@ def _wrap_axis(d, period):
 @njit(cache=True, inline="always")
 def pair_vector(x, box, i, j, dim):
     """x_ij = x_j - x_i as a 3-tuple (0 third component in 2D), minimum image on the periodic
-    axes (as the search's _min_image; box is NeighbourList.box); dim is a literal 2 or 3."""
+    axes (as the search's _min_image; box is NeighbourList.box); dim is a literal 2 or 3.
+    i and j index as unsigned integers (kernel.py: no wraparound code)."""
+    i = np.uint64(i)
+    j = np.uint64(j)
     d0 = x[j, 0] - x[i, 0]
     d1 = x[j, 1] - x[i, 1]
     d2 = x[j, 2] - x[i, 2] if dim == 3 else 0.0

@@ -125,8 +125,8 @@ def _apply_weights_row(i, ptr, idx, w, f, out):
         f1 = f[i, 1]
         f2 = f[i, 2]
         a0 = a1 = a2 = 0.0
-        for p in range(ptr[i], ptr[i + 1]):
-            j = idx[p]
+        for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            j = np.uint64(idx[p])
             wp = w[p]
             a0 += wp * (f[j, 0] - f0)
             a1 += wp * (f[j, 1] - f1)
@@ -138,8 +138,8 @@ def _apply_weights_row(i, ptr, idx, w, f, out):
     for c in range(m):
         fi = f[i, c]
         acc = 0.0
-        for p in range(ptr[i], ptr[i + 1]):
-            acc += w[p] * (f[idx[p], c] - fi)
+        for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+            acc += w[p] * (f[np.uint64(idx[p]), c] - fi)
         out[i, c] = acc
 
 
@@ -368,8 +368,8 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
     symmetric)."""
     p0 = ptr[i]
     n = ptr[i + 1] - p0
-    for k in range(n):
-        j = idx[p0 + k]
+    for k in range(n):      # (unsigned gathers, kernel.py; k signed for the sums below)
+        j = np.uint64(idx[np.uint64(p0 + k)])
         d = pair_vector(x, box, i, j, dim)
         s[0, k] = d[0]
         s[1, k] = d[1]
@@ -488,8 +488,8 @@ def _gradient_row(i, ptr, idx, x, box, gf, vol, L, f, dim, out):
     """Row i of _gradient; scalar sums (no array per row; pair_vector pads d[2] = 0 in 2D)."""
     fi = f[i]
     a0 = a1 = a2 = 0.0
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[p])
         d = pair_vector(x, box, i, j, dim)
         c = vol[j] * (f[j] - fi) * gf[p]
         a0 += c * d[0]
@@ -526,8 +526,8 @@ def _pressure_gradient_row(i, ptr, idx, x, box, gf, vol, L, p, rg, peak, image_o
     s0 = s1 = s2 = 0.0          # sum_j V_j gw_ij
     top = -np.inf               # max of p*_j - p*_i, p* = p - rho0 g . x, own images left out
     pi = p[i]
-    for q in range(ptr[i], ptr[i + 1]):
-        j = idx[q]
+    for q in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[q])
         d = pair_vector(x, box, i, j, dim)
         vf = vol[j] * gf[q]
         dp = p[j] - pi
@@ -651,8 +651,8 @@ def _divergence_row(i, ptr, idx, x, box, gf, vol, L, v, dim, out):
     vi1 = v[i, 1]
     vi2 = v[i, 2] if dim == 3 else 0.0
     a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-    for p in range(ptr[i], ptr[i + 1]):
-        j = idx[p]
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):
+        j = np.uint64(idx[p])
         d = pair_vector(x, box, i, j, dim)
         vf = vol[j] * gf[p]
         u0 = v[j, 0] - vi0

@@ -138,13 +138,14 @@ def _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, w
     vi0 = v[i, 0]
     vi1 = v[i, 1]
     vi2 = v[i, 2] if dim == 3 else 0.0
-    for k in range(n):
-        j = idx[p0 + k]
+    for k in range(n):      # (unsigned gathers, kernel.py; k signed for the sums below)
+        pk = np.uint64(p0 + k)
+        j = np.uint64(idx[pk])
         d = pair_vector(x, box, i, j, dim)
         s[0, k] = d[0]
         s[1, k] = d[1]
         s[2, k] = d[2]
-        s[3, k] = vol[j] * gf[p0 + k]
+        s[3, k] = vol[j] * gf[pk]
         s[4, k] = v[j, 0] - vi0
         s[5, k] = v[j, 1] - vi1
         s[6, k] = v[j, 2] - vi2 if dim == 3 else 0.0
