@@ -156,7 +156,7 @@ def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, val
     in_order = True
     diag = 0.0
     const = 0.0
-    for p in range(ptr[i], ptr[i + 1]):
+    for p in range(np.uint64(ptr[i]), np.uint64(ptr[i + 1])):     # (unsigned: kernel.py)
         j = idx[p]
         wp = w[p]
         diag -= wp
@@ -169,7 +169,7 @@ def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, val
                 cols[t] = c
                 vals[t] = wp
             continue
-        c = unknown[j]
+        c = unknown[np.uint64(j)]
         if c >= 0:
             if kd < 0 and c > u:
                 kd = k
@@ -293,7 +293,7 @@ def _assemble_ppe(ptr, idx, w, n_real, ghost_src, ghost_c, unknown, rows, source
             col = cols[s + a]
             val = vals[s + a]
             rs += val
-            if col == u or abs(val) > su * sd[col]:
+            if col == u or abs(val) > su * sd[np.uint64(col)]:
                 if col == u:
                     dpos = m
                 cols[m] = col         # m <= s + a: the entries still to read lie beyond
@@ -397,8 +397,8 @@ def _crossing_rows(indptr, indices, data, diag, rel, label):
     for u in prange(m):
         lu = label[u]
         lim = rel * diag[u]
-        for k in range(indptr[u], indptr[u + 1]):
-            if label[indices[k]] != lu and _strong(indices, data, k, u, lim):
+        for k in range(np.uint64(indptr[u]), np.uint64(indptr[u + 1])):
+            if label[np.uint64(indices[k])] != lu and _strong(indices, data, k, u, lim):
                 out[u] = True
                 break
     return out
@@ -418,7 +418,7 @@ def _strong_components_fine_first(indptr, indices, data, fptr, fidx, fdat, diag,
     parent = np.arange(m)
     for u in range(m):
         lim = rel * diag[u]
-        for k in range(fptr[u], fptr[u + 1]):
+        for k in range(np.uint64(fptr[u]), np.uint64(fptr[u + 1])):
             j = fidx[k]
             if j > u and abs(fdat[k]) > lim:
                 _union(parent, u, j)
