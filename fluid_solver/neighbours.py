@@ -280,19 +280,25 @@ def _stencil(ci, nc, per, m):
 
 
 @njit(cache=True, parallel=True)
-def _candidate_counts(c, nc, per, start, m, n_query, out):
-    """out[i + 1] = number of particles in the adjacent-cell block of query particle i."""
-    for i in prange(n_query):
-        la, ha, lb, hb, l1, n1, l2, n2 = _stencil(c[i], nc, per, m)
+def _candidate_counts(c, nc, per, start, m, n_query, out, bounds):
+    """out[i + 1] = number of particles in the adjacent-cell block of query particle i.  The
+    queries run in the contiguous chunks bounds[q]:bounds[q + 1]; a query in the cell of the
+    one before it (sorted particles: 3-4 per cell in 3D) takes its count."""
+    for q in prange(bounds.shape[0] - 1):
         k = 0
-        for a2 in range(n2):
-            c2 = (l2 + a2) % nc[2]
-            for a1 in range(n1):
-                row = (c2 * nc[1] + (l1 + a1) % nc[1]) * nc[0]
-                k += start[row + ha + 1] - start[row + la]
-                if hb >= lb:
-                    k += start[row + hb + 1] - start[row + lb]
-        out[i + 1] = k
+        for i in range(bounds[q], bounds[q + 1]):
+            if i == bounds[q] or c[i, 0] != c[i - 1, 0] or c[i, 1] != c[i - 1, 1] or \
+                    c[i, 2] != c[i - 1, 2]:
+                la, ha, lb, hb, l1, n1, l2, n2 = _stencil(c[i], nc, per, m)
+                k = 0
+                for a2 in range(n2):
+                    c2 = (l2 + a2) % nc[2]
+                    for a1 in range(n1):
+                        row = (c2 * nc[1] + (l1 + a1) % nc[1]) * nc[0]
+                        k += start[row + ha + 1] - start[row + la]
+                        if hb >= lb:
+                            k += start[row + hb + 1] - start[row + lb]
+            out[i + 1] = k
 
 
 @njit(cache=True)
@@ -449,13 +455,13 @@ def build_neighbours(x, n_query, radius, *, lower, upper, periodic=None,
     rank = _ws.get(workspace, "nl.rank", x.shape[0], np.int64)
     _cell_ordered(x, order, xs, rank)
     cand_ptr = np.zeros(n_query + 1, dtype=np.int64)
-    _candidate_counts(c, nc, per, start, _PER_RADIUS, n_query, cand_ptr)
+    nchunk = max(min(numba.get_num_threads(), n_query), 1)
+    bounds = (np.arange(nchunk + 1) * n_query) // nchunk
+    _candidate_counts(c, nc, per, start, _PER_RADIUS, n_query, cand_ptr, bounds)
     np.cumsum(cand_ptr, out=cand_ptr)
     buf = _ws.get(workspace, "nl.candidates", int(cand_ptr[-1]),
                   np.int32 if len(x) < 2 ** 31 else np.int64)
     ptr = np.zeros(n_query + 1, dtype=np.int64)
-    nchunk = max(min(numba.get_num_threads(), n_query), 1)
-    bounds = (np.arange(nchunk + 1) * n_query) // nchunk
     _scan(xs, rank, c, nc, per, lo, length, cell, start, _PER_RADIUS, n_query, float(radius),
           cand_ptr, order, buf, ptr, bounds)
     np.cumsum(ptr, out=ptr)
