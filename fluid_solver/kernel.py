@@ -45,6 +45,18 @@ FASTMATH_GATHER = {"contract", "nsz", "arcp"}
 KERNELS = {"wendland_c2": WENDLAND_C2, "quintic_spline": QUINTIC_SPLINE}
 
 
+def specialised(kernel, name, fastmath, **literals):
+    """``kernel``, a closure over the literal values ``literals`` (dim, kind), compiled as a
+    parallel numba kernel of its own, ``name`` plus the values (numba caches a closure under
+    its qualified name).  A pass written for run-time dim and kind, with a branch per
+    variant, compiled all four variants of its row code into one function on the first call:
+    the heavy passes took 100 of the 145 s that a cold 2D run spent compiling.  Variants are
+    compiled on first use."""
+    suffix = "_".join(f"{k}{v}" for k, v in literals.items())
+    kernel.__name__ = kernel.__qualname__ = f"{name}_{suffix}"
+    return njit(cache=True, parallel=True, fastmath=fastmath)(kernel)
+
+
 def kernel_code(name: str) -> int:
     """Integer code of a kernel name; ValueError listing the valid names otherwise."""
     try:

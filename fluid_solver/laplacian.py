@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import workspace as _ws
-from .kernel import FASTMATH
+from .kernel import FASTMATH, specialised
 from .neighbours import pair_vector
 from .operators import _pass_args, apply_weights, field_rows
 
@@ -470,39 +470,41 @@ def _negative_heavy(i, ptr, w, limit):
 @njit(cache=True, inline="always")
 def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
                  negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy, dim, ns):
-    """The weights of row i (see _laplacian_weights); dim and ns are literals."""
-    if model == MORRIS or morris_rows[i]:
-        _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
-        return
-    if model == CORRECTED:
-        _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
+    """The weights of row i (see _laplacian_weights_rows); dim and ns are literals.  Each row
+    function is called (inlined) once: inlined twice, the Morris and corrected rows doubled
+    the code that numba compiles."""
+    morris = model == MORRIS or morris_rows[i]
+    if not morris:
         res = 0
-    else:
-        res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
-                                negative_limit, w, dim, ns, bt, rhs, mu, mc, s)
-        if res == 0:
+        if model == FULL_INVERSE:
+            res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
+                                    negative_limit, w, dim, ns, bt, rhs, mu, mc, s)
+        if res == 0:            # the corrected model, or a degenerate full-inverse row
             _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
-            fell[i] = 1
-    if res == 2 or (res == 0 and _negative_heavy(i, ptr, w, negative_limit)):
+            if model == FULL_INVERSE:
+                fell[i] = 1
+        morris = res == 2 or (res == 0 and _negative_heavy(i, ptr, w, negative_limit))
+        if morris:
+            heavy[i] = 1
+    if morris:
         _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
-        heavy[i] = 1
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
-                       negative_limit, w, nblock, max_row):
+@njit(cache=True, inline="always")
+def _laplacian_weights_rows(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
+                            negative_limit, w, nblock, max_row, dim, ns):
     """Pair weights of the chosen Laplacian model into w; Morris weights in the rows where
     morris_rows is set and in consistent-model rows whose negative weights exceed
     negative_limit x their positive ones.  Returns (full_inverse rows that fell back to
     corrected, rows switched to Morris for their negative weights).  Pair vectors from the
     positions xpos (neighbours.pair_vector), kernel gradients gw = F x_ij from the factors gf.
+    dim and ns (3 in 2D, 6 in 3D) are literals (_LAPLACIAN_WEIGHTS).
 
     The rows run in ``nblock`` blocks (a few per thread) that share the small scratch arrays
     of the full-inverse solve: one allocation per block instead of several per row;
     ``max_row`` is the longest row (the gathered pair data, _gather_row)."""
     n = ptr.shape[0] - 1
-    dim = xpos.shape[1]
-    nu = dim + (3 if dim == 2 else 6)
+    nu = dim + ns
     fell = np.zeros(n, dtype=np.int64)
     heavy = np.zeros(n, dtype=np.int64)
     eta2 = (0.1 * h) ** 2
@@ -513,15 +515,23 @@ def _laplacian_weights(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, mor
         mc = np.zeros(125)
         s = np.empty((5, max_row if model == FULL_INVERSE else 0))  # gathered pair data
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
-            if dim == 2:
-                _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
-                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy,
-                             2, 3)
-            else:
-                _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
-                             morris_rows, negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy,
-                             3, 6)
+            _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
+                         negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy, dim, ns)
     return fell.sum(), heavy.sum()
+
+
+def _laplacian_weights_variant(dim):
+    ns = 3 if dim == 2 else 6
+
+    def laplacian_weights_pass(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
+                               morris_rows, negative_limit, w, nblock, max_row):
+        return _laplacian_weights_rows(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
+                                       morris_rows, negative_limit, w, nblock, max_row, dim, ns)
+    return specialised(laplacian_weights_pass, "_laplacian_weights", FASTMATH, dim=dim)
+
+
+#: the weights pass per dimension, compiled on first use (kernel.specialised)
+_LAPLACIAN_WEIGHTS = {d: _laplacian_weights_variant(d) for d in (2, 3)}
 
 
 def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallbacks=False,
@@ -545,7 +555,7 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
         np.ascontiguousarray(morris_rows, dtype=np.bool_)
     w = _ws.get(workspace, "laplacian.w", nl.nnz)
     fa = None if apply_to is None else field_rows(nl, apply_to, "laplacian_weights")
-    fell, heavy = _laplacian_weights(*_pass_args(nl, gw), vol, L, float(h), model,
+    fell, heavy = _LAPLACIAN_WEIGHTS[nl.dim](*_pass_args(nl, gw), vol, L, float(h), model,
                                      float(pivot_tol), mask, float(negative_limit), w,
                                      min(n, 16 * numba.get_num_threads()), nl.max_row)
     out = (w,)

@@ -65,7 +65,7 @@ from numba import njit, prange
 
 from . import workspace as _ws
 from .kernel import (FASTMATH, FASTMATH_GATHER, QUINTIC_SPLINE, WENDLAND_C2,
-                     kernel_gradient_factor, kernel_w)
+                     kernel_gradient_factor, kernel_w, specialised)
 from .neighbours import NeighbourList, pair_vector
 
 
@@ -409,19 +409,18 @@ def _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, l
     _invert_or_clamp(m, L[i], limit2, min_singular)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, nblock,
-                   max_row):
+@njit(cache=True, inline="always")
+def _pair_geometry_rows(ptr, idx, x, box, vol, h, min_singular, f, morris, mw, nblock, max_row,
+                        dim, kind):
     """Kernel gradient factors F_ij (into f), correction matrices (eq 6), number density and
     lambda_min of the moment matrix in one pass over the pairs; with ``morris`` also the Morris
     Laplacian weights (into mw), which need nothing else (a pass of their own over the pairs
-    cost 2.2 ms per 2D 25k step).  The row code is specialised
-    on the kernel as on the dimension (literal arguments: with a run-time kind the kernel's
-    constants and cut-off test stayed in the pair loop, the 3D divergence with F recomputed
-    per pair measured 1.4x slower).  The rows run in ``nblock`` blocks, each with its own
-    scratch for the longest row ``max_row``."""
+    cost 2.2 ms per 2D 25k step).  The row code is specialised on the kernel as on the
+    dimension (literals, _PAIR_GEOMETRY: with a run-time kind the kernel's constants and
+    cut-off test stayed in the pair loop, the 3D divergence with F recomputed per pair
+    measured 1.4x slower).  The rows run in ``nblock`` blocks, each with its own scratch for
+    the longest row ``max_row``."""
     n = ptr.shape[0] - 1
-    dim = x.shape[1]
     L = np.empty((n, dim, dim))
     dens = np.empty(n)
     lam = np.empty(n)
@@ -432,20 +431,22 @@ def _pair_geometry(ptr, idx, x, box, vol, h, kind, min_singular, f, morris, mw, 
         s = np.empty((4, max_row))
         m = np.empty((dim, dim))
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
-            if dim == 2:
-                if kind == WENDLAND_C2:
-                    _geometry_row(i, ptr, idx, x, box, vol, h, 2, WENDLAND_C2, w0, f, L, dens,
-                                  lam, lim, min_singular, morris, eta2, mw, s, m)
-                else:
-                    _geometry_row(i, ptr, idx, x, box, vol, h, 2, QUINTIC_SPLINE, w0, f, L,
-                                  dens, lam, lim, min_singular, morris, eta2, mw, s, m)
-            elif kind == WENDLAND_C2:
-                _geometry_row(i, ptr, idx, x, box, vol, h, 3, WENDLAND_C2, w0, f, L, dens, lam,
-                              lim, min_singular, morris, eta2, mw, s, m)
-            else:
-                _geometry_row(i, ptr, idx, x, box, vol, h, 3, QUINTIC_SPLINE, w0, f, L, dens,
-                              lam, lim, min_singular, morris, eta2, mw, s, m)
+            _geometry_row(i, ptr, idx, x, box, vol, h, dim, kind, w0, f, L, dens, lam, lim,
+                          min_singular, morris, eta2, mw, s, m)
     return L, dens, lam
+
+
+def _pair_geometry_variant(dim, kind):
+    def pair_geometry_pass(ptr, idx, x, box, vol, h, min_singular, f, morris, mw, nblock,
+                           max_row):
+        return _pair_geometry_rows(ptr, idx, x, box, vol, h, min_singular, f, morris, mw,
+                                   nblock, max_row, dim, kind)
+    return specialised(pair_geometry_pass, "_pair_geometry", FASTMATH, dim=dim, kind=kind)
+
+
+#: the geometry pass per (dim, kernel), compiled on first use (kernel.specialised)
+_PAIR_GEOMETRY = {(d, k): _pair_geometry_variant(d, k) for d in (2, 3)
+                  for k in (WENDLAND_C2, QUINTIC_SPLINE)}
 
 
 def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=False,
@@ -465,9 +466,11 @@ def pair_geometry(nl, vol, h, dim, kind, *, min_singular=0.1, return_eigenvalue=
         raise ValueError("pair_geometry: apply_to needs morris_weights=True")
     n = nl.n_query
     fa = None if apply_to is None else field_rows(nl, apply_to, "pair_geometry")
-    L, dens, lam = _pair_geometry(nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), int(kind),
-                                  float(min_singular), f, bool(morris_weights), mw,
-                                  min(n, 16 * numba.get_num_threads()), nl.max_row)
+    if int(kind) not in (WENDLAND_C2, QUINTIC_SPLINE):
+        raise ValueError(f"fluid.kernel: unknown kernel code {kind}")
+    L, dens, lam = _PAIR_GEOMETRY[nl.dim, int(kind)](
+        nl.ptr, nl.idx, nl.x, nl.box, vol, float(h), float(min_singular), f,
+        bool(morris_weights), mw, min(n, 16 * numba.get_num_threads()), nl.max_row)
     gw = KernelGradients(nl, float(h), int(kind), f)
     out = (gw, L, dens, lam) if return_eigenvalue else (gw, L, dens)
     if morris_weights:

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .kernel import FASTMATH, QUINTIC_SPLINE, WENDLAND_C2, kernel_w
+from .kernel import FASTMATH, QUINTIC_SPLINE, WENDLAND_C2, kernel_w, specialised
 from .neighbours import pair_vector
 from .operators import _pass_args, pair_distance
 
@@ -193,14 +193,14 @@ def _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, w
         corr[i, cc] = t
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def _ops_shift_corrected(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surface, near, A,
-                         max_fraction, uref, wn, wb, still, plain, nblock, max_row):
+@njit(cache=True, inline="always")
+def _shift_corrected_rows(ptr, idx, x, box, gf, h, vol, L, v, dt, dx, surface, near, A,
+                          max_fraction, uref, wn, wb, still, plain, nblock, max_row, dim, kind):
     """OPS displacement and velocity correction of every query particle; the rows run in
     ``nblock`` blocks, each with its own scratch for the longest row ``max_row`` (3D 100k dam
-    break: 43 -> 29 ms, 2D 25k: 2.3 -> 1.5 ms against a pass without the gather)."""
+    break: 43 -> 29 ms, 2D 25k: 2.3 -> 1.5 ms against a pass without the gather).  dim and
+    kind are literals (_SHIFT_CORRECTED)."""
     n = ptr.shape[0] - 1
-    dim = x.shape[1]
     dr = np.empty((n, dim))
     corr = np.empty((n, dim))
     wdx = kernel_w(dx, h, dim, kind)
@@ -208,24 +208,23 @@ def _ops_shift_corrected(ptr, idx, x, box, gf, h, kind, vol, L, v, dt, dx, surfa
     for blk in prange(nblock):
         s = np.empty((7, max_row))
         for i in range(blk * n // nblock, (blk + 1) * n // nblock):
-            if dim == 2:
-                if kind == WENDLAND_C2:
-                    _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
-                                         WENDLAND_C2, wdx, cap, surface, near, A, uref, wn, wb,
-                                         still, plain, dr, corr, s)
-                else:
-                    _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 2,
-                                         QUINTIC_SPLINE, wdx, cap, surface, near, A, uref,
-                                         wn, wb, still, plain, dr, corr, s)
-            elif kind == WENDLAND_C2:
-                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3, WENDLAND_C2,
-                                     wdx, cap, surface, near, A, uref, wn, wb, still, plain, dr,
-                                     corr, s)
-            else:
-                _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, 3,
-                                     QUINTIC_SPLINE, wdx, cap, surface, near, A, uref, wn, wb,
-                                     still, plain, dr, corr, s)
+            _shift_corrected_row(i, ptr, idx, x, box, gf, vol, L, v, dt, h, dim, kind, wdx, cap,
+                                 surface, near, A, uref, wn, wb, still, plain, dr, corr, s)
     return dr, corr
+
+
+def _shift_corrected_variant(dim, kind):
+    def shift_corrected(ptr, idx, x, box, gf, h, vol, L, v, dt, dx, surface, near, A,
+                        max_fraction, uref, wn, wb, still, plain, nblock, max_row):
+        return _shift_corrected_rows(ptr, idx, x, box, gf, h, vol, L, v, dt, dx, surface, near,
+                                     A, max_fraction, uref, wn, wb, still, plain, nblock,
+                                     max_row, dim, kind)
+    return specialised(shift_corrected, "_ops_shift_corrected", FASTMATH, dim=dim, kind=kind)
+
+
+#: the shifting pass per (dim, kernel), compiled on first use (kernel.specialised)
+_SHIFT_CORRECTED = {(d, k): _shift_corrected_variant(d, k) for d in (2, 3)
+                    for k in (WENDLAND_C2, QUINTIC_SPLINE)}
 
 
 def _check_kernel(nl, gw, h, dim, kind):
@@ -294,9 +293,9 @@ def ops_shift_corrected(nl, gw, vol, L, v, *, dt, h, dx, dim, kind, surface_mask
     v = np.ascontiguousarray(v, dtype=np.float64)
     if v.shape != (len(vol), dim):
         raise ValueError(f"ops_shift_corrected: v must have shape ({len(vol)}, {dim})")
-    return _ops_shift_corrected(*_check_kernel(nl, gw, h, dim, kind), vol, L, v, float(dt),
-                                float(dx), *masks[:2], float(A), float(max_fraction),
-                                -1.0 if speed is None else float(speed),
-                                *_wall_bounds(wall_bounds, n, int(dim)), *masks[2:],
-                                min(n, 16 * numba.get_num_threads()),
-                                nl.max_row)
+    ptr, idx, x, box, gf, h, kind = _check_kernel(nl, gw, h, dim, kind)
+    return _SHIFT_CORRECTED[nl.dim, kind](
+        ptr, idx, x, box, gf, h, vol, L, v, float(dt), float(dx), *masks[:2], float(A),
+        float(max_fraction), -1.0 if speed is None else float(speed),
+        *_wall_bounds(wall_bounds, n, int(dim)), *masks[2:], min(n, 16 * numba.get_num_threads()),
+        nl.max_row)
