@@ -442,11 +442,13 @@ def test_ops_shift_reference_speed():
                                ops_shift(nl, gw, vol, L, v, **args), rtol=1e-12, atol=1e-18)
 
 
+@pytest.mark.parametrize("kind", [WENDLAND_C2, QUINTIC_SPLINE])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_ops_shift_corrected_equals_shift_and_gradient_tensor(dim):
-    """The fused pass gives ops_shift's dr and <grad v> dr (operators.gradient_tensor), with
-    dr = 0 on the 'still' rows and no correction on the 'plain' rows."""
-    c = Cloud(14 if dim == 2 else 7, dim, seed=3)
+def test_ops_shift_corrected_equals_shift_and_gradient_tensor(dim, kind):
+    """The fused pass (one compiled variant per dim and kernel, kernel.specialised) gives
+    ops_shift's dr and <grad v> dr (operators.gradient_tensor), with dr = 0 on the 'still'
+    rows and no correction on the 'plain' rows."""
+    c = Cloud(14 if dim == 2 else 7, dim, seed=3, kind=kind)
     rng = np.random.default_rng(5)
     n = len(c.x)
     v = np.sin(3.0 * c.x) + 0.1 * rng.standard_normal((n, dim))
