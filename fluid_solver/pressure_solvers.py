@@ -11,7 +11,9 @@ Measured on 25k (2D) and 94k (3D) dam-break systems (/tmp/ppe_study/REPORT.md), 
   sweep parallel over ``numba.get_num_threads()`` contiguous row blocks (Gauss-Seidel inside a
   block, Jacobi across blocks; particles are cell-sorted, so blocks are spatially compact), a
   dense inverse on the coarsest level.  The cycle is symmetric (R = P^T, backward = adjoint of
-  forward), so it preconditions CG on the symmetric Morris matrix.
+  forward), so it preconditions CG on the symmetric Morris matrix.  GMRES, which needs no
+  symmetry, gets the V(0,1)-cycle (the post-smoothing only): more iterations, each cheaper
+  (3D 100k: 9 of 3 ms V-cycles against 7 of 9 ms, the solve 20 % faster; 2D: as fast).
 * the Krylov loops (CG, BiCGSTAB, GMRES) are numba loops with fused vector updates: scipy's
   loops cost Python overhead and a BLAS call per vector operation, which on 2 shared cores was
   a large part of a 25k-unknown solve.  ``auto_method`` picks CG for the symmetric Morris
@@ -329,8 +331,9 @@ def _dense_apply(C, x, y):
 
 
 @njit(cache=True)
-def _vcycle(fine, trans, coarse, r, z, nblock):
-    """z = V-cycle applied to r (zero initial guess).
+def _vcycle(fine, trans, coarse, r, z, nblock, presmooth):
+    """z = V-cycle applied to r (zero initial guess): V(1,1), or V(0,1) without ``presmooth``
+    (see _precondition).
 
     fine = (ptr, idx, dat, dinv, xold, res) of the current matrix; trans = (P ptr, idx, dat,
     R ptr, idx, dat) between the fine and the first coarse level; coarse = packed levels 1.."""
@@ -340,10 +343,14 @@ def _vcycle(fine, trans, coarse, r, z, nblock):
      p_po, p_ptr, p_no, p_idx, p_dat, r_po, r_ptr, r_no, r_idx, r_dat,
      cinv, xs, bs, rs, xoldc, smoother) = coarse
     nl = sizes.shape[0]             # coarse levels
-    _smooth_from_zero(ptr, idx, dat, dinv, z, r, xold, smoother, nblock)
-    _residual(ptr, idx, dat, z, r, res)
     b1 = bs[voff[0]:voff[1]]
-    _spmv(rp, ri, rd, res, b1)
+    if presmooth:
+        _smooth_from_zero(ptr, idx, dat, dinv, z, r, xold, smoother, nblock)
+        _residual(ptr, idx, dat, z, r, res)
+        _spmv(rp, ri, rd, res, b1)
+    else:                           # z = 0: the residual is r itself
+        z[:] = 0.0
+        _spmv(rp, ri, rd, r, b1)
     for c in range(nl - 1):
         n = sizes[c]
         lo = voff[c]
@@ -354,12 +361,16 @@ def _vcycle(fine, trans, coarse, r, z, nblock):
         Ai = a_idx[a_no[c]:a_no[c + 1]]
         Ad = a_dat[a_no[c]:a_no[c + 1]]
         dv = dinvc[lo:lo + n]
-        _smooth_from_zero(Ap, Ai, Ad, dv, x, b, xoldc[:n], smoother, nblock)
-        _residual(Ap, Ai, Ad, x, b, rr)
         Rp = r_ptr[r_po[c]:r_po[c + 1]]
         Ri = r_idx[r_no[c]:r_no[c + 1]]
         Rd = r_dat[r_no[c]:r_no[c + 1]]
-        _spmv(Rp, Ri, Rd, rr, bs[voff[c + 1]:voff[c + 2]])
+        if presmooth:
+            _smooth_from_zero(Ap, Ai, Ad, dv, x, b, xoldc[:n], smoother, nblock)
+            _residual(Ap, Ai, Ad, x, b, rr)
+            _spmv(Rp, Ri, Rd, rr, bs[voff[c + 1]:voff[c + 2]])
+        else:
+            x[:] = 0.0
+            _spmv(Rp, Ri, Rd, b, bs[voff[c + 1]:voff[c + 2]])
     last = nl - 1
     _dense_apply(cinv, bs[voff[last]:voff[last + 1]], xs[voff[last]:voff[last + 1]])
     for c in range(nl - 2, -1, -1):
@@ -381,9 +392,11 @@ def _vcycle(fine, trans, coarse, r, z, nblock):
 
 @njit(cache=True)
 def _precondition(kind, fine, trans, coarse, r, z, nblock):
-    """kind 0: none; 1: Jacobi; 2: AMG V-cycle."""
-    if kind == 2:
-        _vcycle(fine, trans, coarse, r, z, nblock)
+    """kind 0: none; 1: Jacobi; 2: AMG V(1,1)-cycle, symmetric (CG, BiCGSTAB); 3: AMG
+    V(0,1)-cycle, the same without the pre-smoothing sweeps and their residuals (GMRES; see
+    _krylov)."""
+    if kind >= 2:
+        _vcycle(fine, trans, coarse, r, z, nblock, kind == 2)
     elif kind == 1:
         _scale(r, fine[3], z)
     else:
@@ -626,8 +639,8 @@ def _gmres(amat, fine, trans, coarse, kind, b, x, tol_abs, maxit, nblock, V, Z):
     """Right-preconditioned restarted GMRES(m) (Saad 2003, algorithm 9.5, with the
     preconditioned vectors z_k = M v_k kept as in FGMRES, so that x needs no extra
     preconditioner application); arguments and result like ``_pcg``, V ((m + 1) x n) and Z
-    (m x n) are the caller's basis storage.  Each iteration costs one V-cycle and one matrix
-    product, half a BiCGSTAB iteration.  The basis is orthogonalised by classical Gram-Schmidt
+    (m x n) are the caller's basis storage.  Each iteration costs one V-cycle (V(0,1) from
+    _krylov) and one matrix product, a third of a BiCGSTAB iteration.  The basis is orthogonalised by classical Gram-Schmidt
     twice (CGS2: as accurate as modified Gram-Schmidt, with 4 passes per iteration instead of
     2k).  With right preconditioning the least-squares residual |g_k| is the residual of A x
     itself; convergence is still confirmed on the true residual, and a cycle that misses it
@@ -1059,7 +1072,8 @@ class LaggedPreconditioner:
 
     def report(self, iterations: float, ok: bool = True):
         """Feed back the iteration count of the solve just done, in CG / BiCGSTAB iterations
-        (``solve_ppe`` counts a GMRES iteration, one V-cycle and one product, as half)."""
+        (``solve_ppe`` counts a GMRES iteration, one V(0,1)-cycle and one product, as a
+        third)."""
         if self._H is None:
             return
         if not ok:
@@ -1116,8 +1130,9 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
         return _krylov(A, b, x0, bnorm, how, M, tolerance, max_iterations, workspace)
 
     # the lagged hierarchy's rebuild rule counts BiCGSTAB / CG iterations (build_iterations);
-    # a GMRES iteration is half a BiCGSTAB one (one V-cycle and one product, not two)
-    unit = 0.5 if method == "gmres" else 1.0
+    # a GMRES iteration, one V(0,1)-cycle and one product, costs a third of a BiCGSTAB one (two
+    # V(1,1)-cycles and two products): 8 against 27 ms in 3D (100k), 1.1 against 2.8 in 2D
+    unit = 1.0 / 3.0 if method == "gmres" else 1.0
     if lagged is not None:
         M = lagged.operator(A, rows, n_particles, fine, method)
         x, iters, residual, ok = krylov(method, M)
@@ -1159,7 +1174,11 @@ def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=Non
         if method == "gmres":
             m = min(GMRES_RESTART, max(n, 1))
             basis = _ws.get(workspace, "ppe.gmres_basis", (2 * m + 1, n))
-            iters, status, rnorm = _gmres(M.amat, M.fine, M.trans, M.coarse, M.code, b, x,
+            # GMRES does not need a symmetric preconditioner: V(0,1) (code 3).  3D 100k dam
+            # break at step 120: 9 iterations of 3 ms V-cycles against 7 of 9 ms, the solve
+            # 82-89 ms against 101-116 (V(0,1) on the fine level only: 8, 93-102 ms)
+            code = 3 if M.code == 2 else M.code
+            iters, status, rnorm = _gmres(M.amat, M.fine, M.trans, M.coarse, code, b, x,
                                           tolerance * bnorm, max_iterations, _nblock(),
                                           basis[:m + 1], basis[m + 1:])
         else:

@@ -183,6 +183,43 @@ def _hybrid_gauss_seidel(A, b, x, nblock, backward):
     return x
 
 
+@pytest.mark.parametrize("presmooth", [True, False])
+def test_vcycles_match_a_reference_recursion(presmooth):
+    """The V(1,1)-cycle (CG, BiCGSTAB) and the V(0,1)-cycle (GMRES, no pre-smoothing) against
+    a recursion written from the definition: on each level (the filtered fine matrix, then
+    pyamg's coarse operators) a forward hybrid Gauss-Seidel sweep from zero (V(1,1) only),
+    the restricted residual corrected on the next level, a backward sweep; a dense solve on
+    the coarsest.  The hierarchy is pyamg's, rebuilt here with the same settings."""
+    import pyamg
+    from fluid_solver.pressure_solvers import (AMG_MAX_COARSE, AMG_THETA, PARALLEL_MIN_ROWS,
+                                               _nblock, _precondition)
+    A = ppe_like(60, symmetric=False, seed=2)
+    fine = filtered(A, 0.02)
+    Af = _parts_matrix(fine, A.shape[0])
+    M = _Operator(A, "amg", AMGHierarchy(Af), fine=fine)
+    levels = pyamg.ruge_stuben_solver(Af, strength=("classical", {"theta": AMG_THETA}),
+                                      max_coarse=AMG_MAX_COARSE, keep=False).levels
+    assert len(levels) >= 3                  # a fine, an intermediate and the coarsest level
+
+    def cycle(k, b):
+        Ak = sp.csr_matrix(levels[k].A) if k else Af
+        if k == len(levels) - 1:
+            return np.linalg.solve(Ak.toarray(), b)
+        nblock = _nblock() if len(b) >= PARALLEL_MIN_ROWS else 1
+        x = np.zeros(len(b))
+        if presmooth:
+            x = _hybrid_gauss_seidel(Ak, b, x, nblock, False)
+        P = sp.csr_matrix(levels[k].P)
+        x = x + P @ cycle(k + 1, P.T @ (b - Ak @ x))
+        return _hybrid_gauss_seidel(Ak, b, x, nblock, True)
+
+    r = np.random.default_rng(6).standard_normal(A.shape[0])
+    z = np.full(len(r), np.nan)
+    _precondition(2 if presmooth else 3, M.fine, M.trans, M.coarse, r, z, _nblock())
+    ref = cycle(0, r)
+    np.testing.assert_allclose(z, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("n", [20, 60])     # 400 rows: serial sweeps; 3600: parallel
 def test_gauss_seidel_sweeps_match_the_hybrid_reference(n):
     """The V-cycle's sweeps (forward from zero, which stops each row at its diagonal; forward
