@@ -1174,9 +1174,11 @@ def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=Non
         if method == "gmres":
             m = min(GMRES_RESTART, max(n, 1))
             basis = _ws.get(workspace, "ppe.gmres_basis", (2 * m + 1, n))
-            # GMRES does not need a symmetric preconditioner: V(0,1) (code 3).  3D 100k dam
-            # break at step 120: 9 iterations of 3 ms V-cycles against 7 of 9 ms, the solve
-            # 82-89 ms against 101-116 (V(0,1) on the fine level only: 8, 93-102 ms)
+            # GMRES does not need a symmetric preconditioner: V(0,1) (code 3).  Captured
+            # systems of the benchmark dam breaks, min of 3-5 timings each, summed: 3D 100k
+            # (every 30th step to 180) 682 -> 550 ms, 63 iterations against 50; 2D 25k (every
+            # 250th to t* = 4) 146 -> 133 ms.  (BiCGSTAB: 733 with V(1,1), 608 with V(0,1) in
+            # 3D; 146 and 117 in 2D.  V(0,1) on the fine level only: between the two.)
             code = 3 if M.code == 2 else M.code
             iters, status, rnorm = _gmres(M.amat, M.fine, M.trans, M.coarse, code, b, x,
                                           tolerance * bnorm, max_iterations, _nblock(),
