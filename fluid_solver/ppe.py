@@ -204,13 +204,17 @@ def _stage_row(u, i, ptr, idx, w, n_real, ghost_src, ghost_c, unknown, cols, val
     return m, const, kd
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _copy_run(cols, vals, s, out_cols, out_vals, o, c):
-    """out_cols/vals[o:o + c] = cols/vals[s:s + c], as slice copies (an element loop, which
-    LLVM cannot vectorise for want of knowing that the arrays do not overlap, took twice as
-    long: 11-16 against 7 ms for the 10M entries of a 3D 100k matrix)."""
-    out_cols[o:o + c] = cols[s:s + c]
-    out_vals[o:o + c] = vals[s:s + c]
+    """out_cols/vals[o:o + c] = cols/vals[s:s + c]: an inlined element loop over unsigned
+    indices (kernel.py).  3D 100k matrix, the fine level's copy alone (3.2M entries): 4.9 ms,
+    against 9.6 as a called function of slice copies and 18.6 as a signed loop; in the
+    assembly, with the matrix's copy (9.6M), 62 against 78 ms."""
+    s0 = np.uint64(s)
+    o0 = np.uint64(o)
+    for k in range(np.uint64(0), np.uint64(c)):
+        out_cols[o0 + k] = cols[s0 + k]
+        out_vals[o0 + k] = vals[s0 + k]
 
 
 @njit(cache=True, parallel=True)
