@@ -1,14 +1,17 @@
 """Fluid step cost and accuracy per Laplacian model: one command, one table.
 
-    python benchmarks/fluid_step.py [--n2d 25000] [--n3d 100000] [--steps 5] [--threads 0]
-                                    [--models full_inverse,corrected,morris] [--h-over-dx 1.5]
+    python benchmarks/fluid_step.py [--n2d 25000] [--n3d 100000] [--steps 5] [--skip 2]
+                                    [--threads 0] [--models full_inverse,corrected,morris]
+                                    [--h-over-dx 1.5]
 
 For each Laplacian model (full_inverse, corrected, morris):
 
 * 2D dam break (Koshizuka & Oka geometry, column L x 2L, L = 0.146 m) with about ``n2d`` particles,
 * 3D dam break (column 2a x a x 2a in a 6a x a x 3a tank) with about ``n3d`` particles,
 
-each timed over ``--steps`` steps after two warm-up steps (numba compilation excluded); the table
+each timed over ``--steps`` steps after ``--skip`` untimed ones (two: numba compilation
+excluded; ``--skip 120``: the later phase of the 3D collapse, which takes about twice the PPE
+iterations of the first steps); the table
 gives ms/step, particle-steps/s and the breakdown of FluidStepReport.timings (neighbours incl.
 wall ghosts, operators, PPE assembly, PPE solve, shifting).  Then, per model, the error of the
 Laplacian of a quadratic and of the gradient of a linear field on jittered particles (2D, 3D),
@@ -61,8 +64,8 @@ def dam_break_3d(model, n, threads, h_over_dx=1.5):
     return FluidSolver(params=p, dimension=3, gravity=(0.0, 0.0, -9.81), dt=5e-4)
 
 
-def time_steps(solver, steps):
-    for _ in range(2):
+def time_steps(solver, steps, skip=2):
+    for _ in range(skip):
         solver.advance()
     acc = dict.fromkeys(PHASES + ("total",), 0.0)
     t0 = time.perf_counter()
@@ -122,6 +125,10 @@ def main(argv=None):
     ap.add_argument("--n2d", type=int, default=25000)
     ap.add_argument("--n3d", type=int, default=100000)
     ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--skip", type=int, default=2,
+                    help="untimed steps first (at least 1: the first compiles); the collapse "
+                         "needs more PPE iterations later on (3D: 4-5 at the start, 8-11 "
+                         "from step ~100: --skip 120)")
     ap.add_argument("--threads", type=int, default=0, help="numba threads (0: all)")
     ap.add_argument("--models", default=",".join(MODELS))
     ap.add_argument("--h-over-dx", default="1.5", help="comma list of fluid.h_over_dx values")
@@ -142,7 +149,7 @@ def main(argv=None):
             continue
         for model, hd in variants:
             s = make(model, n, args.threads, hd)
-            wall, tm, it = time_steps(s, args.steps)
+            wall, tm, it = time_steps(s, args.steps, max(args.skip, 1))
             print(f"{scene:<14}{label(model, hd):<20}{s.n_fluid:>8}{1e3 * wall:>10.1f}"
                   f"{s.n_fluid / wall / 1e6:>11.3f}"
                   + "".join(f"{1e3 * tm[k]:>11.1f}" for k in PHASES) + f"{it:>8}", flush=True)
