@@ -467,27 +467,37 @@ def _negative_heavy(i, ptr, w, limit):
     return neg > limit * pos
 
 
+#: the fallback rows (a degenerate full-inverse row, rows switched to Morris), compiled once as
+#: functions of their own, dim at run time: inlined, the corrected and Morris rows made the 2D
+#: full-inverse pass compile 20 s instead of 12 (they are rare rows of that model)
+_corrected_row_call = njit(cache=True, fastmath=FASTMATH)(_corrected_row.py_func)
+_morris_row_call = njit(cache=True, fastmath=FASTMATH)(_morris_row.py_func)
+
+
 @njit(cache=True, inline="always")
 def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
                  negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy, dim, ns):
-    """The weights of row i (see _laplacian_weights_rows); dim and ns are literals.  Each row
-    function is called (inlined) once: inlined twice, the Morris and corrected rows doubled
-    the code that numba compiles."""
+    """The weights of row i (see _laplacian_weights_rows); model, dim and ns are literals.
+    The row of the model itself is inlined, the fallback rows of other models are calls."""
     morris = model == MORRIS or morris_rows[i]
     if not morris:
         res = 0
         if model == FULL_INVERSE:
             res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
                                     negative_limit, w, dim, ns, bt, rhs, mu, mc, s)
-        if res == 0:            # the corrected model, or a degenerate full-inverse row
-            _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
-            if model == FULL_INVERSE:
+            if res == 0:        # a degenerate full-inverse row: the corrected model
+                _corrected_row_call(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
                 fell[i] = 1
+        else:
+            _corrected_row(i, ptr, idx, xpos, box, gf, vol, L, w, dim)
         morris = res == 2 or (res == 0 and _negative_heavy(i, ptr, w, negative_limit))
         if morris:
             heavy[i] = 1
     if morris:
-        _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
+        if model == MORRIS:
+            _morris_row(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
+        else:
+            _morris_row_call(i, ptr, idx, xpos, box, gf, vol, eta2, w, dim)
 
 
 @njit(cache=True, inline="always")
@@ -498,7 +508,7 @@ def _laplacian_weights_rows(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol
     negative_limit x their positive ones.  Returns (full_inverse rows that fell back to
     corrected, rows switched to Morris for their negative weights).  Pair vectors from the
     positions xpos (neighbours.pair_vector), kernel gradients gw = F x_ij from the factors gf.
-    dim and ns (3 in 2D, 6 in 3D) are literals (_LAPLACIAN_WEIGHTS).
+    model, dim and ns (3 in 2D, 6 in 3D) are literals (_LAPLACIAN_WEIGHTS).
 
     The rows run in ``nblock`` blocks (a few per thread) that share the small scratch arrays
     of the full-inverse solve: one allocation per block instead of several per row;
@@ -520,18 +530,20 @@ def _laplacian_weights_rows(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol
     return fell.sum(), heavy.sum()
 
 
-def _laplacian_weights_variant(dim):
+def _laplacian_weights_variant(dim, model):
     ns = 3 if dim == 2 else 6
 
-    def laplacian_weights_pass(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
+    def laplacian_weights_pass(ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
                                morris_rows, negative_limit, w, nblock, max_row):
         return _laplacian_weights_rows(ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol,
                                        morris_rows, negative_limit, w, nblock, max_row, dim, ns)
-    return specialised(laplacian_weights_pass, "_laplacian_weights", FASTMATH, dim=dim)
+    return specialised(laplacian_weights_pass, "_laplacian_weights", FASTMATH, dim=dim,
+                       model=model)
 
 
-#: the weights pass per dimension, compiled on first use (kernel.specialised)
-_LAPLACIAN_WEIGHTS = {d: _laplacian_weights_variant(d) for d in (2, 3)}
+#: the weights pass per (dimension, model), compiled on first use (kernel.specialised)
+_LAPLACIAN_WEIGHTS = {(d, m): _laplacian_weights_variant(d, m) for d in (2, 3)
+                      for m in LAPLACIAN_MODELS.values()}
 
 
 def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallbacks=False,
@@ -555,7 +567,7 @@ def laplacian_weights(nl, gw, vol, L, h, model, *, pivot_tol=1e-6, return_fallba
         np.ascontiguousarray(morris_rows, dtype=np.bool_)
     w = _ws.get(workspace, "laplacian.w", nl.nnz)
     fa = None if apply_to is None else field_rows(nl, apply_to, "laplacian_weights")
-    fell, heavy = _LAPLACIAN_WEIGHTS[nl.dim](*_pass_args(nl, gw), vol, L, float(h), model,
+    fell, heavy = _LAPLACIAN_WEIGHTS[nl.dim, model](*_pass_args(nl, gw), vol, L, float(h),
                                      float(pivot_tol), mask, float(negative_limit), w,
                                      min(n, 16 * numba.get_num_threads()), nl.max_row)
     out = (w,)
