@@ -469,7 +469,7 @@ def _negative_heavy(i, ptr, w, limit):
 
 #: the fallback rows (a degenerate full-inverse row, rows switched to Morris), compiled once as
 #: functions of their own, dim at run time: inlined, the corrected and Morris rows made the 2D
-#: full-inverse pass compile 20 s instead of 12 (they are rare rows of that model)
+#: full-inverse pass compile in 23 s instead of 16 (cold cache; they are rare rows there)
 _corrected_row_call = njit(cache=True, fastmath=FASTMATH)(_corrected_row.py_func)
 _morris_row_call = njit(cache=True, fastmath=FASTMATH)(_morris_row.py_func)
 

@@ -13,7 +13,8 @@ Measured on 25k (2D) and 94k (3D) dam-break systems (/tmp/ppe_study/REPORT.md), 
   dense inverse on the coarsest level.  The cycle is symmetric (R = P^T, backward = adjoint of
   forward), so it preconditions CG on the symmetric Morris matrix.  GMRES, which needs no
   symmetry, gets the V(0,1)-cycle (the post-smoothing only): more iterations, each cheaper
-  (3D 100k: 9 of 3 ms V-cycles against 7 of 9 ms, the solve 20 % faster; 2D: as fast).
+  (3D 100k: 9 of 3 ms V-cycles against 7 of 9 ms; the solves of the benchmark dam breaks
+  take 19 % less time in 3D, 9 % in 2D, see _krylov).
 * the Krylov loops (CG, BiCGSTAB, GMRES) are numba loops with fused vector updates: scipy's
   loops cost Python overhead and a BLAS call per vector operation, which on 2 shared cores was
   a large part of a 25k-unknown solve.  ``auto_method`` picks CG for the symmetric Morris
@@ -640,11 +641,11 @@ def _gmres(amat, fine, trans, coarse, kind, b, x, tol_abs, maxit, nblock, V, Z):
     preconditioned vectors z_k = M v_k kept as in FGMRES, so that x needs no extra
     preconditioner application); arguments and result like ``_pcg``, V ((m + 1) x n) and Z
     (m x n) are the caller's basis storage.  Each iteration costs one V-cycle (V(0,1) from
-    _krylov) and one matrix product, a third of a BiCGSTAB iteration.  The basis is orthogonalised by classical Gram-Schmidt
-    twice (CGS2: as accurate as modified Gram-Schmidt, with 4 passes per iteration instead of
-    2k).  With right preconditioning the least-squares residual |g_k| is the residual of A x
-    itself; convergence is still confirmed on the true residual, and a cycle that misses it
-    restarts from there."""
+    _krylov) and one matrix product, a third of a BiCGSTAB iteration.  The basis is
+    orthogonalised by classical Gram-Schmidt twice (CGS2: as accurate as modified
+    Gram-Schmidt, with 4 passes per iteration instead of 2k).  With right preconditioning the
+    least-squares residual |g_k| is the residual of A x itself; convergence is still confirmed
+    on the true residual, and a cycle that misses it restarts from there."""
     ptr, idx, dat = amat
     m = Z.shape[0]
     H = np.zeros((m + 1, m))
@@ -1176,7 +1177,7 @@ def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=Non
             basis = _ws.get(workspace, "ppe.gmres_basis", (2 * m + 1, n))
             # GMRES does not need a symmetric preconditioner: V(0,1) (code 3).  Captured
             # systems of the benchmark dam breaks, min of 3-5 timings each, summed: 3D 100k
-            # (every 30th step to 180) 682 -> 550 ms, 63 iterations against 50; 2D 25k (every
+            # (every 30th step to 180) 682 -> 550 ms, 63 iterations instead of 50; 2D 25k (every
             # 250th to t* = 4) 146 -> 133 ms.  (BiCGSTAB: 733 with V(1,1), 608 with V(0,1) in
             # 3D; 146 and 117 in 2D.  V(0,1) on the fine level only: between the two.)
             code = 3 if M.code == 2 else M.code
