@@ -13,7 +13,9 @@ each timed over ``--steps`` steps after ``--skip`` untimed ones (two: numba comp
 excluded; ``--skip 120``: the later phase of the 3D collapse, which takes about twice the PPE
 iterations of the first steps); the table
 gives ms/step, particle-steps/s and the breakdown of FluidStepReport.timings (neighbours incl.
-wall ghosts, operators, PPE assembly, PPE solve, shifting).  Then, per model, the error of the
+wall ghosts, operators, PPE assembly, PPE solve, shifting), the PPE iterations of the last step
+and the AMG hierarchy builds in the timed steps (the solve column includes them: 1.3-1.7 s
+each in 3D; the hierarchy is otherwise reused, pressure_solvers.LaggedPreconditioner).  Then, per model, the error of the
 Laplacian of a quadratic and of the gradient of a linear field on jittered particles (2D, 3D),
 and the L2 pressure error on the hydrostatic tank of tests/fluid_solver/test_hydrostatic.py (16 x 20 particles,
 150 steps).  ``--h-over-dx 1.5,1.3`` repeats everything for each kernel support (fluid.h_over_dx;
@@ -68,13 +70,15 @@ def time_steps(solver, steps, skip=2):
     for _ in range(skip):
         solver.advance()
     acc = dict.fromkeys(PHASES + ("total",), 0.0)
+    builds = solver.preconditioner_builds
     t0 = time.perf_counter()
     for _ in range(steps):
         r = solver.advance()
         for k in acc:
             acc[k] += r.timings.get(k, 0.0)
     wall = (time.perf_counter() - t0) / steps
-    return wall, {k: v / steps for k, v in acc.items()}, r.ppe_iterations
+    return (wall, {k: v / steps for k, v in acc.items()}, r.ppe_iterations,
+            solver.preconditioner_builds - builds)
 
 
 def hydrostatic_error(model, h_over_dx=1.5):
@@ -140,7 +144,7 @@ def main(argv=None):
     def label(m, hd):
         return m if hs == [1.5] else f"{m} h{hd:g}"
     head = (f"{'scene':<14}{'model':<20}{'n':>8}{'ms/step':>10}{'Mpart-st/s':>11}"
-            + "".join(f"{k[:10]:>11}" for k in PHASES) + f"{'PPE it':>8}")
+            + "".join(f"{k[:10]:>11}" for k in PHASES) + f"{'PPE it':>8}{'builds':>8}")
     print(head)
     print("-" * len(head))
     for scene, make, n in (("dam_break_2d", dam_break_2d, args.n2d),
@@ -149,10 +153,11 @@ def main(argv=None):
             continue
         for model, hd in variants:
             s = make(model, n, args.threads, hd)
-            wall, tm, it = time_steps(s, args.steps, max(args.skip, 1))
+            wall, tm, it, nb = time_steps(s, args.steps, max(args.skip, 1))
             print(f"{scene:<14}{label(model, hd):<20}{s.n_fluid:>8}{1e3 * wall:>10.1f}"
                   f"{s.n_fluid / wall / 1e6:>11.3f}"
-                  + "".join(f"{1e3 * tm[k]:>11.1f}" for k in PHASES) + f"{it:>8}", flush=True)
+                  + "".join(f"{1e3 * tm[k]:>11.1f}" for k in PHASES) + f"{it:>8}{nb:>8}",
+                  flush=True)
     print()
     print(f"{'model':<20}{'lap(quadratic) 2D':>18}{'lap(quadratic) 3D':>18}{'grad(linear)':>14}"
           f"{'hydrostatic L2 p':>18}{'max |v| [m/s]':>15}")

@@ -611,6 +611,12 @@ class FluidSolver:
         self.v[nf:] = vel
 
     # ------------------------------------------------------------------ output
+    @property
+    def preconditioner_builds(self) -> int:
+        """AMG hierarchies built so far for the PPE (reused over steps in between,
+        pressure_solvers.LaggedPreconditioner)."""
+        return self._precond.builds
+
     def fields(self):
         return {"x": self.x.copy(), "v": self.v.copy(), "p": self.p.copy(), "rho": self.rho.copy(),
                 "vol": self.vol.copy(), "kind": self.kind.copy(), "id": self.ids.copy()}
