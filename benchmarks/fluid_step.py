@@ -11,14 +11,14 @@ For each Laplacian model (full_inverse, corrected, morris):
 
 each timed over ``--steps`` steps after ``--skip`` untimed ones (two: numba compilation
 excluded; ``--skip 120``: the later phase of the 3D collapse, which takes about twice the PPE
-iterations of the first steps); the table
-gives ms/step, particle-steps/s and the breakdown of FluidStepReport.timings (neighbours incl.
-wall ghosts, operators, PPE assembly, PPE solve, shifting), the PPE iterations of the last step
-and the AMG hierarchy builds in the timed steps (the solve column includes them: 1.3-1.7 s
-each in 3D; the hierarchy is otherwise reused, pressure_solvers.LaggedPreconditioner).  Then, per model, the error of the
-Laplacian of a quadratic and of the gradient of a linear field on jittered particles (2D, 3D),
-and the L2 pressure error on the hydrostatic tank of tests/fluid_solver/test_hydrostatic.py (16 x 20 particles,
-150 steps).  ``--h-over-dx 1.5,1.3`` repeats everything for each kernel support (fluid.h_over_dx;
+iterations of the first steps).  The table gives ms/step, particle-steps/s and the breakdown
+of FluidStepReport.timings (neighbours incl. wall ghosts, operators, PPE assembly, PPE solve,
+shifting), the PPE iterations of the last step and the AMG hierarchy builds in the timed
+steps (the solve column includes them: 1.3-1.7 s each in 3D; the hierarchy is otherwise
+reused, pressure_solvers.LaggedPreconditioner).  Then, per model, the error of the Laplacian
+of a quadratic and of the gradient of a linear field on jittered particles (2D, 3D), and the
+L2 pressure error on the hydrostatic tank of tests/fluid_solver/test_hydrostatic.py (16 x 20
+particles, 150 steps).  ``--h-over-dx 1.5,1.3`` repeats everything for each kernel support (fluid.h_over_dx;
 the support radius is 2h, so 1.3 has (1.3/1.5)^dim of the pairs): cost and error side by side.
 Reference (issue 3): PySPH SISPH ~91 ms/step for the 25k-particle 2D dam break on
 2 threads (/work/shared/peers/README.md).
