@@ -18,8 +18,9 @@ steps (the solve column includes them: 1.3-1.7 s each in 3D; the hierarchy is ot
 reused, pressure_solvers.LaggedPreconditioner).  Then, per model, the error of the Laplacian
 of a quadratic and of the gradient of a linear field on jittered particles (2D, 3D), and the
 L2 pressure error on the hydrostatic tank of tests/fluid_solver/test_hydrostatic.py (16 x 20
-particles, 150 steps).  ``--h-over-dx 1.5,1.3`` repeats everything for each kernel support (fluid.h_over_dx;
-the support radius is 2h, so 1.3 has (1.3/1.5)^dim of the pairs): cost and error side by side.
+particles, 150 steps).  ``--h-over-dx 1.5,1.3`` repeats everything for each kernel support
+(fluid.h_over_dx; the support radius is 2h, so 1.3 has (1.3/1.5)^dim of the pairs): cost and
+error side by side.
 Reference (issue 3): PySPH SISPH ~91 ms/step for the 25k-particle 2D dam break on
 2 threads (/work/shared/peers/README.md).
 """
