@@ -23,9 +23,9 @@ Algorithm: counting sort of the particles into cells of edge >= radius / 2; per 
 the number of candidates in its 5^dim cell block (a bound on its neighbours); one branch-free
 distance pass over the candidates of the cells that the query's sphere reaches (read
 contiguously from cell-sorted positions) that writes the hits of each thread's chunk of rows
-one after the other; the chunks are then moved together into the CSR list.  Each distance is tested once.  Sorting the particle arrays
-with ``cell_sort_order`` every few steps roughly halves the build time in 3D (better locality
-of the query rows).
+one after the other; the chunks are then moved together into the CSR list.  Each distance is
+tested once.  Sorting the particle arrays with ``cell_sort_order`` every few steps roughly
+halves the build time in 3D (better locality of the query rows).
 """
 from __future__ import annotations
 

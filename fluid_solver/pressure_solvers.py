@@ -82,10 +82,7 @@ METHODS = ("bicgstab", "cg", "gmres")
 
 # ----------------------------------------------------------------------------- numba kernels
 # Each kernel body is compiled twice: parallel (fine levels) and serial (small coarse levels).
-# The loops over the entries index with unsigned integers (np.uint64): with a signed index
-# numba adds a negative-index wraparound (a sign test and an add) to every a[k] and x[idx[k]],
-# a third of the loop's instructions.  3D 100k PPE, 2 threads: product 5.2 -> 3.45 ms.  (An
-# unsigned value must not meet a signed one in arithmetic: numba would make both float64.)
+# The loops over the entries index with unsigned integers (np.uint64; why: kernel.py).
 
 def _spmv_body(ptr, idx, dat, x, y):
     """y = A x."""
