@@ -19,6 +19,12 @@ import time
 from dataclasses import dataclass, field
 
 
+#: the progress bar's rate (and ETA) is measured over this much of the latest wall time [s]
+RATE_WINDOW = 10.0
+#: with no step done this long after the start, say why the first step can take minutes [s]
+COMPILE_HINT_AFTER = 30.0
+
+
 def free_ports(n: int) -> list[int]:
     """n distinct free TCP ports on loopback (bound then released)."""
     socks, ports = [], []
@@ -50,6 +56,9 @@ class Supervisor:
         self.progress: dict = {}
         self._lock = threading.Lock()
         self._bar_shown = False
+        self._samples: collections.deque = collections.deque()   # (wall, step) of PROGRESS lines
+        self._started = time.monotonic()
+        self._hinted = False
         self.failure: str | None = None
 
     # -- output -------------------------------------------------------------------------
@@ -61,17 +70,30 @@ class Supervisor:
             self.stream.flush()
             self._bar_shown = False
 
+    def _rate(self) -> float:
+        """Steps per second over the last RATE_WINDOW s of the run's wall time, NaN before two
+        reports.  Not the rate since the start: with a cold numba cache the first step
+        includes a minute or more of compiling, which would inflate the ETA for most of the
+        run (134776 s at step 1 and 70433 s at step 2 of the quickstart, which ended 30 s
+        later)."""
+        s = self._samples
+        while len(s) > 2 and s[-1][0] - s[1][0] >= RATE_WINDOW:
+            s.popleft()
+        (w0, k0), (w1, k1) = s[0], s[-1]
+        return (k1 - k0) / (w1 - w0) if len(s) > 1 and w1 > w0 else float("nan")
+
     def _bar(self):
         p = self.progress
         if not p or self.quiet:
             return
         frac = min(1.0, p["t"] / p["end"]) if p["end"] else 0.0
-        rate = p["step"] / p["wall"] if p["wall"] > 0 else 0.0
+        rate = self._rate()
         eta = (p["steps"] - p["step"]) / rate if rate > 0 else float("nan")
         width = 30
         bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
         line = (f"[{bar}] t = {p['t']:.4g}/{p['end']:.4g} s  step {p['step']}/{p['steps']}  "
-                f"{rate:.1f} steps/s  ETA {eta:.0f} s")
+                + (f"{rate:.1f}" if rate == rate else "--") + " steps/s  ETA "
+                + (f"{eta:.0f} s" if eta == eta else "--"))
         with self._lock:
             if self.stream.isatty():
                 self.stream.write("\r\033[K" + line)
@@ -89,6 +111,7 @@ class Supervisor:
                     self.progress = json.loads(line[9:])
                 except ValueError:
                     continue
+                self._samples.append((self.progress["wall"], self.progress["step"]))
                 now = time.monotonic()
                 if now - last_bar > (0.2 if self.stream.isatty() else 5.0):
                     last_bar = now
@@ -174,12 +197,22 @@ class Supervisor:
                     if self._bar_shown:
                         self._emit("")
                     return 0
+                self._compile_hint()
                 time.sleep(0.05)
         except KeyboardInterrupt:
             self._emit("interrupted: stopping all processes")
             self.terminate_all()
             self._join_readers()
             return 130
+
+    def _compile_hint(self):
+        if (self._hinted or self.quiet or self.progress
+                or time.monotonic() - self._started < COMPILE_HINT_AFTER):
+            return
+        self._hinted = True
+        self._emit("first step still running: on a cold numba cache (a fresh install, or a "
+                   "changed kernel) the solvers compile their kernels now, about 2 min on 2 "
+                   "cores for the quickstart; later runs load them from the cache")
 
     def _join_readers(self):
         for p in self.procs.values():
