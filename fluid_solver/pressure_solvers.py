@@ -66,6 +66,18 @@ PARALLEL_MIN_ROWS = 3000
 AMG_MAX_COARSE = 300
 #: Ruge-Stueben strength threshold (pyamg's default)
 AMG_THETA = 0.25
+#: Ruge-Stueben interpolation (pyamg's ``interpolation``).  "direct", not pyamg's default
+#: "classical", whose second pass (strong F-F connections, serial C++) took 1.6 of the 2.2 s of a
+#: 3D 100k setup.  Fresh hierarchies on captured systems (7 3D, 13 2D): setup 8.5 -> 2.1 s (3D)
+#: and 0.66 -> 0.42 s (2D) in all, with 8 % (3D) and 3 % (2D) more GMRES iterations.  With the
+#: lagged rebuilds, 3D dam break, 250 steps from rest, twice: solve 114 / 105 -> 96 / 92 ms per
+#: step, the whole step 450 / 430 -> 424 / 409 ms; 2D 25k to t* = 4: the same within the noise
+#: (solve 12.0-13.1 against 13.2 ms per step, 9.47 iterations in both)
+AMG_INTERPOLATION = "direct"
+#: the lagged hierarchy's rebuild threshold: a build's cost in BiCGSTAB (V(1,1)) iterations.
+#: Measured with direct interpolation: 3D 100k 390-430 ms per build, 27 ms per iteration; 2D 25k
+#: 40 ms and 2.8 ms (classical interpolation: 1.2-1.7 s in 3D, 56-60 ms in 2D, and 26 here)
+AMG_BUILD_ITERATIONS = 15.0
 #: the AMG hierarchy and the fine-level smoother use A with the off-diagonals below this
 #: fraction of sqrt(|a_ii a_jj|) lumped onto the diagonal (``filtered``); the Krylov loop keeps
 #: the exact A.  Measured: 2D (28 entries per row) 0.02 -> 11.7 per row, same iteration count,
@@ -742,9 +754,11 @@ class AMGHierarchy:
     ``P0`` (fine -> level 1) is kept as a scipy matrix so that a lagged reuse can map its rows
     to a new set of unknowns; the coarse levels are packed once."""
 
-    def __init__(self, A, *, smoother="gs", max_coarse=AMG_MAX_COARSE, theta=AMG_THETA):
+    def __init__(self, A, *, smoother="gs", max_coarse=AMG_MAX_COARSE, theta=AMG_THETA,
+                 interpolation=None):
         import pyamg
         ml = pyamg.ruge_stuben_solver(A, strength=("classical", {"theta": theta}),
+                                      interpolation=interpolation or AMG_INTERPOLATION,
                                       max_coarse=max_coarse, keep=False)
         levels = ml.levels
         self.levels = len(levels)
@@ -993,8 +1007,8 @@ class LaggedPreconditioner:
     at the build, and unknowns new since then get an empty row (the smoother alone treats them).
     Rebuilt when the iterations lost to its staleness pay for a new build: the iterations above
     the fewest of any solve since the build, summed over the solves since, exceed
-    ``build_iterations``, the measured cost of a build in iterations (about 26, in 2D -- 25k
-    dam break, 86 ms -- as in 3D -- 100k, 1.7 s).  Counted in iterations, not seconds, so that
+    ``build_iterations``, the measured cost of a build in iterations (``AMG_BUILD_ITERATIONS``,
+    about the same in 2D and 3D).  Counted in iterations, not seconds, so that
     a run repeats exactly (a timed rule rebuilt at steps that depended on the machine's load).
     Against the former fixed rebuild every 25 steps: 2D, 200 steps, 4 builds instead of 8, with
     2 % (morris) and 9 % (full_inverse) more iterations; 3D, 58 steps, 2 builds and 170
@@ -1006,9 +1020,10 @@ class LaggedPreconditioner:
     """
 
     def __init__(self, kind: str, *, max_age: int = 200, growth: float = 2.0,
-                 min_overlap: float = 0.95, build_iterations: float = 26.0):
+                 min_overlap: float = 0.95, build_iterations: float | None = None):
         self.kind, self.max_age, self.growth, self.min_overlap = kind, max_age, growth, min_overlap
-        self.build_iterations = build_iterations
+        self.build_iterations = (AMG_BUILD_ITERATIONS if build_iterations is None
+                                 else build_iterations)
         self._H = None
         self.builds = 0
         self.reused = False

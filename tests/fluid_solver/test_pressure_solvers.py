@@ -191,13 +191,14 @@ def test_vcycles_match_a_reference_recursion(presmooth):
     the restricted residual corrected on the next level, a backward sweep; a dense solve on
     the coarsest.  The hierarchy is pyamg's, rebuilt here with the same settings."""
     import pyamg
-    from fluid_solver.pressure_solvers import (AMG_MAX_COARSE, AMG_THETA, PARALLEL_MIN_ROWS,
-                                               _nblock, _precondition)
+    from fluid_solver.pressure_solvers import (AMG_INTERPOLATION, AMG_MAX_COARSE, AMG_THETA,
+                                               PARALLEL_MIN_ROWS, _nblock, _precondition)
     A = ppe_like(60, symmetric=False, seed=2)
     fine = filtered(A, 0.02)
     Af = _parts_matrix(fine, A.shape[0])
     M = _Operator(A, "amg", AMGHierarchy(Af), fine=fine)
     levels = pyamg.ruge_stuben_solver(Af, strength=("classical", {"theta": AMG_THETA}),
+                                      interpolation=AMG_INTERPOLATION,
                                       max_coarse=AMG_MAX_COARSE, keep=False).levels
     assert len(levels) >= 3                  # a fine, an intermediate and the coarsest level
 
