@@ -94,8 +94,10 @@ class PressureSolverParams:
     method: str = field(default="auto", metadata=_m(
         "Krylov method; auto: cg for laplacian = 'morris' (symmetric matrix; not with "
         "preconditioner = 'ilu'), else gmres (restarted, 30) with the numba preconditioners "
-        "(amg, jacobi, none: 4 V-cycles per 3D solve where bicgstab took 2.8 iterations of 2) "
-        "and bicgstab with ilu or pyamg",
+        "(amg, jacobi, none) and bicgstab with ilu or pyamg.  With amg, gmres and bicgstab "
+        "run the V(0,1)-cycle: bicgstab's solve took 13 % less time than gmres's in the 2D 25k "
+        "dam break to t* = 4 (9.6 against 11.1 ms per step) and 11 % more in 3D (100k, "
+        "captured systems); gmres stays the default because it cannot break down",
         choices=("auto", "bicgstab", "gmres", "cg")))
     preconditioner: str = field(default="auto", metadata=_m(
         "preconditioner; auto: ilu below 2000 unknowns (amg for cg), else amg (Ruge-Stuben hierarchy from "

@@ -1139,13 +1139,14 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     if bnorm == 0.0:
         return PPESolution(np.zeros(n), 0, 0.0)
     x0 = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
-    def krylov(how, M):
-        return _krylov(A, b, x0, bnorm, how, M, tolerance, max_iterations, workspace)
+    def krylov(how, M, fallback=False):
+        return _krylov(A, b, x0, bnorm, how, M, tolerance, max_iterations, workspace, fallback)
 
-    # the lagged hierarchy's rebuild rule counts BiCGSTAB / CG iterations (build_iterations);
-    # a GMRES iteration, one V(0,1)-cycle and one product, costs a third of a BiCGSTAB one (two
-    # V(1,1)-cycles and two products): 8 against 27 ms in 3D (100k), 1.1 against 2.8 in 2D
-    unit = 1.0 / 3.0 if method == "gmres" else 1.0
+    # the lagged hierarchy's rebuild rule counts iterations of CG / BiCGSTAB with the V(1,1)-
+    # cycle (build_iterations; two cycles and two products each).  Measured on the captured
+    # systems (ms per iteration, 3D 100k / 2D 25k): that 24.3 / 2.49, a GMRES one (one V(0,1)-
+    # cycle, one product) 9.0 / 1.07, a BiCGSTAB one with V(0,1) 15.8 / 1.76
+    unit = {"gmres": 1.0 / 3.0, "bicgstab": 2.0 / 3.0}.get(method, 1.0)
     if lagged is not None:
         M = lagged.operator(A, rows, n_particles, fine, method)
         x, iters, residual, ok = krylov(method, M)
@@ -1163,7 +1164,7 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
         # BiCGSTAB can break down on the nonsymmetric matrix, GMRES cannot (it may stagnate);
         # CG needs a symmetric matrix: the other method gets a try
         other = "bicgstab" if method == "gmres" else "gmres"
-        x2, it2, res2, ok = krylov(other, M)
+        x2, it2, res2, ok = krylov(other, M, fallback=True)
         iters += it2
         tried += f", then {other}"
         if res2 < residual:
@@ -1176,29 +1177,32 @@ def solve_ppe(indptr, indices, data, b, x0, *, method, preconditioner, tolerance
     return PPESolution(x, iters, residual)
 
 
-def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=None):
+def _krylov(A, b, x0, bnorm, method, M, tolerance, max_iterations, workspace=None,
+            fallback=False):
     """One Krylov solve from x0; returns (x, iterations, relative residual, converged).
     GMRES keeps its basis in ``workspace`` (fluid_solver.workspace) when given: 2m + 1
     vectors, 46 MB for a 3D 100k system, whose first-touch page faults would cost every
-    solve several ms."""
+    solve several ms.  ``fallback``: the retry after a failed solve of the other method,
+    which gets the stronger V(1,1)-cycle."""
     if isinstance(M, _Operator) and M.lu is None:
         x = x0.copy()
         n = b.shape[0]
+        # GMRES and BiCGSTAB do not need a symmetric preconditioner: V(0,1) (code 3), CG and
+        # a fallback V(1,1) (code 2).  Captured systems of the benchmark dam breaks, min of 3-5
+        # timings each, summed, V(1,1) -> V(0,1): 3D 100k (every 30th step to 180) GMRES 682
+        # -> 550 ms (50 -> 63 iterations), BiCGSTAB 730 -> 633 (30 -> 40); 2D 25k (every 250th
+        # to t* = 4) GMRES 146 -> 133, BiCGSTAB 149 -> 125 (60 -> 71).  (V(0,1) on the fine
+        # level only: between the two.)
+        code = 3 if M.code == 2 and method != "cg" and not fallback else M.code
         if method == "gmres":
             m = min(GMRES_RESTART, max(n, 1))
             basis = _ws.get(workspace, "ppe.gmres_basis", (2 * m + 1, n))
-            # GMRES does not need a symmetric preconditioner: V(0,1) (code 3).  Captured
-            # systems of the benchmark dam breaks, min of 3-5 timings each, summed: 3D 100k
-            # (every 30th step to 180) 682 -> 550 ms, 63 iterations instead of 50; 2D 25k (every
-            # 250th to t* = 4) 146 -> 133 ms.  (BiCGSTAB: 733 with V(1,1), 608 with V(0,1) in
-            # 3D; 146 and 117 in 2D.  V(0,1) on the fine level only: between the two.)
-            code = 3 if M.code == 2 else M.code
             iters, status, rnorm = _gmres(M.amat, M.fine, M.trans, M.coarse, code, b, x,
                                           tolerance * bnorm, max_iterations, _nblock(),
                                           basis[:m + 1], basis[m + 1:])
         else:
             loop = _pcg if method == "cg" else _bicgstab
-            iters, status, rnorm = loop(M.amat, M.fine, M.trans, M.coarse, M.code, b, x,
+            iters, status, rnorm = loop(M.amat, M.fine, M.trans, M.coarse, code, b, x,
                                         tolerance * bnorm, max_iterations, _nblock())
         residual = float(rnorm / bnorm)
         ok = status == 0 and np.isfinite(residual) and residual <= tolerance

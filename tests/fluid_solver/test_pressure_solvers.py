@@ -317,3 +317,32 @@ def test_lagged_hierarchy_is_rebuilt_once_staleness_costs_a_build():
     lag.report(6)                               # 11 > 10: rebuild at the next step
     lag.operator(A, np.arange(N), N)
     assert lag.builds == 2 and not lag.reused
+
+
+@pytest.mark.parametrize("method, fallback, code", [("gmres", False, 3), ("bicgstab", False, 3),
+                                                    ("bicgstab", True, 2), ("gmres", True, 2),
+                                                    ("cg", False, 2)])
+def test_krylov_picks_the_cycle(method, fallback, code):
+    """GMRES and BiCGSTAB run the V(0,1)-cycle, CG (which needs a symmetric preconditioner)
+    and the retry after a failed solve of the other method the V(1,1)-cycle: the same
+    iterates as the loop called with that cycle's code."""
+    from fluid_solver.pressure_solvers import (GMRES_RESTART, _bicgstab, _gmres, _krylov, _nblock,
+                                               _pcg)
+    A = ppe_like(60, symmetric=(method == "cg"), seed=5)
+    fine = filtered(A, 0.02)
+    M = _Operator(A, "amg", AMGHierarchy(_parts_matrix(fine, A.shape[0])), fine=fine)
+    b = np.random.default_rng(7).standard_normal(A.shape[0])
+    bnorm = np.linalg.norm(b)
+    x, iters, _, ok = _krylov(A, b, np.zeros_like(b), bnorm, method, M, 1e-10, 500,
+                              fallback=fallback)
+    ref = np.zeros_like(b)
+    if method == "gmres":
+        m = GMRES_RESTART
+        basis = np.zeros((2 * m + 1, len(b)))
+        r = _gmres(M.amat, M.fine, M.trans, M.coarse, code, b, ref, 1e-10 * bnorm, 500,
+                   _nblock(), basis[:m + 1], basis[m + 1:])
+    else:
+        loop = _pcg if method == "cg" else _bicgstab
+        r = loop(M.amat, M.fine, M.trans, M.coarse, code, b, ref, 1e-10 * bnorm, 500, _nblock())
+    assert ok and iters == r[0]
+    np.testing.assert_array_equal(x, ref)
