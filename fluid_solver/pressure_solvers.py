@@ -72,7 +72,8 @@ AMG_THETA = 0.25
 #: and 0.66 -> 0.42 s (2D) in all, with 8 % (3D) and 3 % (2D) more GMRES iterations.  With the
 #: lagged rebuilds, 3D dam break, 250 steps from rest, twice: solve 114 / 105 -> 96 / 92 ms per
 #: step, the whole step 450 / 430 -> 424 / 409 ms; 2D 25k to t* = 4: the same within the noise
-#: (solve 12.0-13.1 against 13.2 ms per step, 9.47 iterations in both)
+#: (solve 12.0-13.1 against 13.2 ms per step, 9.47 iterations in both; morris with CG 10.9 /
+#: 11.5 against 10.9 / 11.4)
 AMG_INTERPOLATION = "direct"
 #: the lagged hierarchy's rebuild threshold: a build's cost in BiCGSTAB (V(1,1)) iterations.
 #: Measured with direct interpolation: 3D 100k 390-430 ms per build, 27 ms per iteration; 2D 25k
