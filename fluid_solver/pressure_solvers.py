@@ -76,8 +76,9 @@ AMG_THETA = 0.25
 #: 11.5 against 10.9 / 11.4)
 AMG_INTERPOLATION = "direct"
 #: the lagged hierarchy's rebuild threshold: a build's cost in BiCGSTAB (V(1,1)) iterations.
-#: Measured with direct interpolation: 3D 100k 390-430 ms per build, 27 ms per iteration; 2D 25k
-#: 40 ms and 2.8 ms (classical interpolation: 1.2-1.7 s in 3D, 56-60 ms in 2D, and 26 here)
+#: Measured with direct interpolation: 3D 100k 390-430 ms per build, 24.3 ms per iteration (16-18);
+#: 2D 25k 33-40 ms and 2.49 ms (13-16).  (Classical interpolation: 1.2-1.7 s in 3D, 50-60 ms in
+#: 2D, and 26 here.)  The 3D runs above with 12 and 26: 5 and 4 builds, the same solve time.
 AMG_BUILD_ITERATIONS = 15.0
 #: the AMG hierarchy and the fine-level smoother use A with the off-diagonals below this
 #: fraction of sqrt(|a_ii a_jj|) lumped onto the diagonal (``filtered``); the Krylov loop keeps
