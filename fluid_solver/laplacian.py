@@ -477,11 +477,11 @@ _morris_row_call = njit(cache=True, fastmath=FASTMATH)(_morris_row.py_func)
 def _full_inverse_row_variant(dim):
     """_full_inverse_row with dim and ns as constants, compiled as a function of its own, not
     inlined into the parallel weights pass: LLVM's time grows faster than the function's size.
-    Cold compile of the full-inverse weights pass alone: 2D 15.6 -> 9.0 s, 3D 20.9 -> 10.1 s
-    (in a whole cold 2D fluid, numba's compile events, two pairs: 19.4 / 22.1 -> 10.5 / 12.1
-    s, while the whole swung with the machine's load, 75.7 / 86.7 -> 77.9 / 72.4 s).  The 3D
-    pass runs 70-96 ms either way (4 interleaved pairs, means 82.7 and 82.0); the weights
-    agree to round-off (6e-16 of the largest)."""
+    Used in 3D: the cold compile of the 3D pass drops 20.9 -> 15.9-17.1 s (10.1 s with the 2D
+    row a call as well: the 2D branch's inlined row, dead in 3D, is still lowered), and the
+    pass runs 70-96 ms either way (4 interleaved pairs, means 82.7 and 82.0 ms).  Not in 2D:
+    there the compile dropped 15.6 -> 9.0 s, but the pass on a 25k lattice took 3.8 ms
+    against 3.4 (min of 15, 6 interleaved pairs), 0.4 ms of every step for a one-time 7 s."""
     ns = 3 if dim == 2 else 6
 
     def full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol, negative_limit, w,
@@ -492,7 +492,6 @@ def _full_inverse_row_variant(dim):
     return njit(cache=True, fastmath=FASTMATH)(full_inverse_row)
 
 
-_full_inverse_row_2d = _full_inverse_row_variant(2)
 _full_inverse_row_3d = _full_inverse_row_variant(3)
 
 
@@ -500,16 +499,15 @@ _full_inverse_row_3d = _full_inverse_row_variant(3)
 def _weights_row(i, ptr, idx, xpos, box, gf, vol, L, h, model, pivot_tol, morris_rows,
                  negative_limit, w, eta2, bt, rhs, mu, mc, s, fell, heavy, dim, ns):
     """The weights of row i (see _laplacian_weights_rows); model, dim and ns are literals.
-    The rows of the corrected and Morris models are inlined where they are the model, the
-    fallback rows are calls; the full-inverse row is a call too, compiled per dim
-    (_full_inverse_row_variant)."""
+    The row of the model itself is inlined, the fallback rows of other models are calls;
+    so is the 3D full-inverse row (_full_inverse_row_3d)."""
     morris = model == MORRIS or morris_rows[i]
     if not morris:
         res = 0
         if model == FULL_INVERSE:
             if dim == 2:
-                res = _full_inverse_row_2d(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
-                                           negative_limit, w, bt, rhs, mu, mc, s)
+                res = _full_inverse_row(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
+                                        negative_limit, w, dim, ns, bt, rhs, mu, mc, s)
             else:
                 res = _full_inverse_row_3d(i, ptr, idx, xpos, box, gf, vol, L, h, pivot_tol,
                                            negative_limit, w, bt, rhs, mu, mc, s)
