@@ -11,10 +11,11 @@ Measured on 25k (2D) and 94k (3D) dam-break systems (/tmp/ppe_study/REPORT.md), 
   sweep parallel over ``numba.get_num_threads()`` contiguous row blocks (Gauss-Seidel inside a
   block, Jacobi across blocks; particles are cell-sorted, so blocks are spatially compact), a
   dense inverse on the coarsest level.  The cycle is symmetric (R = P^T, backward = adjoint of
-  forward), so it preconditions CG on the symmetric Morris matrix.  GMRES, which needs no
-  symmetry, gets the V(0,1)-cycle (the post-smoothing only): more iterations, each cheaper
-  (3D 100k: 9 of 3 ms V-cycles against 7 of 9 ms; the solves of the benchmark dam breaks
-  take 19 % less time in 3D, 9 % in 2D, see _krylov).
+  forward), so it preconditions CG on the symmetric Morris matrix.  GMRES and BiCGSTAB,
+  which need no symmetry, get the V(0,1)-cycle (the post-smoothing only; not in the retry
+  after a failed solve): more iterations, each cheaper (3D 100k: 9 of 3 ms V-cycles against 7
+  of 9 ms; the solves of the benchmark dam breaks take 19 % less time in 3D, 9 % in 2D, see
+  _krylov).
 * the Krylov loops (CG, BiCGSTAB, GMRES) are numba loops with fused vector updates: scipy's
   loops cost Python overhead and a BLAS call per vector operation, which on 2 shared cores was
   a large part of a 25k-unknown solve.  ``auto_method`` picks CG for the symmetric Morris
@@ -404,9 +405,9 @@ def _vcycle(fine, trans, coarse, r, z, nblock, presmooth):
 
 @njit(cache=True)
 def _precondition(kind, fine, trans, coarse, r, z, nblock):
-    """kind 0: none; 1: Jacobi; 2: AMG V(1,1)-cycle, symmetric (CG, BiCGSTAB); 3: AMG
-    V(0,1)-cycle, the same without the pre-smoothing sweeps and their residuals (GMRES; see
-    _krylov)."""
+    """kind 0: none; 1: Jacobi; 2: AMG V(1,1)-cycle, symmetric (CG, a fallback solve); 3: AMG
+    V(0,1)-cycle, the same without the pre-smoothing sweeps and their residuals (GMRES,
+    BiCGSTAB; see _krylov)."""
     if kind >= 2:
         _vcycle(fine, trans, coarse, r, z, nblock, kind == 2)
     elif kind == 1:
@@ -652,7 +653,7 @@ def _gmres(amat, fine, trans, coarse, kind, b, x, tol_abs, maxit, nblock, V, Z):
     preconditioned vectors z_k = M v_k kept as in FGMRES, so that x needs no extra
     preconditioner application); arguments and result like ``_pcg``, V ((m + 1) x n) and Z
     (m x n) are the caller's basis storage.  Each iteration costs one V-cycle (V(0,1) from
-    _krylov) and one matrix product, a third of a BiCGSTAB iteration.  The basis is
+    _krylov) and one matrix product, a third of a BiCGSTAB iteration with V(1,1).  The basis is
     orthogonalised by classical Gram-Schmidt twice (CGS2: as accurate as modified
     Gram-Schmidt, with 4 passes per iteration instead of 2k).  With right preconditioning the
     least-squares residual |g_k| is the residual of A x itself; convergence is still confirmed
@@ -756,11 +757,10 @@ class AMGHierarchy:
     ``P0`` (fine -> level 1) is kept as a scipy matrix so that a lagged reuse can map its rows
     to a new set of unknowns; the coarse levels are packed once."""
 
-    def __init__(self, A, *, smoother="gs", max_coarse=AMG_MAX_COARSE, theta=AMG_THETA,
-                 interpolation=None):
+    def __init__(self, A, *, smoother="gs", max_coarse=AMG_MAX_COARSE, theta=AMG_THETA):
         import pyamg
         ml = pyamg.ruge_stuben_solver(A, strength=("classical", {"theta": theta}),
-                                      interpolation=interpolation or AMG_INTERPOLATION,
+                                      interpolation=AMG_INTERPOLATION,
                                       max_coarse=max_coarse, keep=False)
         levels = ml.levels
         self.levels = len(levels)
@@ -1087,8 +1087,8 @@ class LaggedPreconditioner:
 
     def report(self, iterations: float, ok: bool = True):
         """Feed back the iteration count of the solve just done, in CG / BiCGSTAB iterations
-        (``solve_ppe`` counts a GMRES iteration, one V(0,1)-cycle and one product, as a
-        third)."""
+        (``solve_ppe`` counts a GMRES iteration as a third, a BiCGSTAB one with the V(0,1)-
+        cycle as two thirds)."""
         if self._H is None:
             return
         if not ok:
