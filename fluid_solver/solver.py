@@ -48,7 +48,7 @@ from .pressure_solvers import LaggedPreconditioner, auto_method, solve_ppe
 from .shifting import ops_shift_corrected
 from .solids import (VOLUME_PAIR_SKIN, SameMemberPairs, SolidParticles, overlapping_fluid,
                      renormalise_per_element, volume_ratio_increment)
-from .timestep import MAX_COURANT, adaptive_dt, check_fixed_dt, max_speed
+from .timestep import MAX_COURANT, adaptive_dt, check_fixed_dt, landing_step, max_speed
 from .walls import WallSet, mirrored_rows
 from .workspace import Workspace
 
@@ -321,8 +321,12 @@ class FluidSolver:
         return mirrored_rows(v, ghosts.src, ghosts.vmap, a, viscous and ghosts.no_slip)
 
     # ------------------------------------------------------------------ the step
-    def advance(self, on_solid_forces=None) -> FluidStepReport:
+    def advance(self, on_solid_forces=None, until=None) -> FluidStepReport:
         """One projection step (eqs 2-4) + shifting; PMS steps 1-4 when there are solids.
+
+        ``until``: a time the step must not pass.  The step is shortened so that repeated
+        calls land on it exactly (timestep.landing_step); the coupling adapter passes the end
+        of the coupling step.  Without it an adaptive step takes its full dt.
 
         ``on_solid_forces(t_end)``, if given, is called as soon as the fluid force on the solid
         particles of this step (eq 30) is known, before the shifting and the checks, with the
@@ -343,7 +347,7 @@ class FluidSolver:
         if P.reorder_every and self.step_index % P.reorder_every == 0:
             ghosts = self._reorder_by_cell(ghosts, lo, hi)
             X = np.concatenate([self.x, ghosts.x]) if len(ghosts.src) else self.x
-        dt = self._choose_dt()
+        dt, t_end = self._choose_dt(until)
         g = self.gravity
         nl = build_neighbours(X, n, self.radius, lower=lo, upper=hi, periodic=self.periodic,
                               workspace=self._ws)
@@ -417,7 +421,7 @@ class FluidSolver:
                             rows=self.ids[rows], n_particles=n, sorted_indices=True,
                             fine=extras.fine, workspace=self._ws)
         except RuntimeError as e:
-            raise FluidBlowUp(f"step {self.step_index}: pressure solve failed: {e}") from e
+            raise FluidBlowUp(f"{self._step_label()}: pressure solve failed: {e}") from e
         p_new = np.zeros(n)
         p_new[rows] = sol.p
         if P.free_surface and P.clip_negative_pressure:
@@ -442,7 +446,7 @@ class FluidSolver:
         if on_solid_forces is not None:
             self._check_finite("fluid force on the solid particles (eq 30)", self._solid_force,
                                offset=nf)
-            on_solid_forces(self.time + dt)
+            on_solid_forces(t_end)
         v_new = v_star
         v_new[:nf] -= dt * gp[:nf] / rho
         x_new = self.x.copy()
@@ -481,7 +485,7 @@ class FluidSolver:
         self._p_prev, self._dt_prev = self.p, dt
         self.x, self.v, self.p = x_new, v_new, p_new
         self.rho = rho0 * nd / self.n_ref
-        self.time += dt
+        self.time = t_end
         self.step_index += 1
         self.dt = dt
         tm["total"] = _time.perf_counter() - t0
@@ -534,13 +538,18 @@ class FluidSolver:
         self.laplacian_fallback_rows = int(near.sum()) + heavy
         return w, lap_v
 
-    def _choose_dt(self):
+    def _choose_dt(self, until=None):
+        """(dt, end time) of this step: the scene dt (fixed) or the adaptive one, shortened to
+        land on ``until`` when given (timestep.landing_step)."""
         P = self.params
         if P.dt_mode == "fixed":
-            return self.dt_max
-        vmax = max_speed(self.v)
-        return adaptive_dt(h=self.h, nu=P.nu, gravity=self.gravity, vmax=vmax, cfl=P.cfl,
-                           dt_max=self.dt_max)
+            dt = self.dt_max
+        else:
+            dt = adaptive_dt(h=self.h, nu=P.nu, gravity=self.gravity, vmax=max_speed(self.v),
+                             cfl=P.cfl, dt_max=self.dt_max)
+        if until is None:
+            return dt, self.time + dt
+        return landing_step(self.time, until, dt)
 
     def _check_finite(self, what, *arrays, offset=0):
         """Raise FluidBlowUp naming the first row (of all particles: ``offset`` is the row of
@@ -552,26 +561,32 @@ class FluidSolver:
             bad |= ~np.all(np.isfinite(a), axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0]) + offset
-            raise FluidBlowUp(f"step {self.step_index}: particle {i}: non-finite {what} "
+            raise FluidBlowUp(f"{self._step_label()}: particle {self.ids[i]}: non-finite {what} "
                               f"(x={self.x[i].tolist()}, v={self.v[i].tolist()})")
 
+    def _step_label(self):
+        """'step N (t = T s)' of the step being taken: N counts the fluid's (sub-)steps from 0,
+        T is the time it starts at; messages name a particle by its id (the output's ``id``),
+        not its storage row."""
+        return f"step {self.step_index} (t = {self.time:.6g} s)"
+
     def _check_blow_up(self, x, v, p, dt):
-        step = self.step_index
+        step = self._step_label()
         lo, hi = self._domain
         per = np.zeros(x.shape[1], dtype=np.bool_) if self.periodic is None else \
             np.array(self.periodic, dtype=np.bool_)
         bad, imax, d2max, out = _state_scan(x, self.x, v, p, lo, hi, ~per)
         if bad >= 0:
             i = bad
-            raise FluidBlowUp(f"step {step}: particle {i} has a non-finite state "
+            raise FluidBlowUp(f"{step}: particle {self.ids[i]} has a non-finite state "
                               f"(x={x[i].tolist()}, v={v[i].tolist()}, p={p[i]})")
         if len(x) and np.sqrt(d2max) > MAX_COURANT * self.h:
-            raise FluidBlowUp(f"step {step}: particle {imax} moved {np.sqrt(d2max):.3g} m > "
+            raise FluidBlowUp(f"{step}: particle {self.ids[imax]} moved {np.sqrt(d2max):.3g} m > "
                               f"{MAX_COURANT:g} h in one step (dt = {dt:g} s too large, or the "
                               f"flow blew up)")
         if out >= 0:
             i = out
-            raise FluidBlowUp(f"step {step}: particle {i} left the domain [{lo.tolist()}, "
+            raise FluidBlowUp(f"{step}: particle {self.ids[i]} left the domain [{lo.tolist()}, "
                               f"{hi.tolist()}] at x={x[i].tolist()}")
         if per.any():
             T = self.params.tank

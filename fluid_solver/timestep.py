@@ -4,8 +4,10 @@
     dt_visc = 0.125 h^2 / nu
     dt_grav = 0.25 sqrt(h / |g|)
 
-Adaptive mode takes ``SAFETY * min(dt_cfl, dt_visc, dt_grav, dt_max)`` each step, with the scene
-dt as ``dt_max`` (so the coupling step is never exceeded).  A fixed dt is checked before the run
+Adaptive mode takes ``min(SAFETY * min(dt_cfl, dt_visc, dt_grav), dt_max)`` each step, with the
+scene dt as ``dt_max`` (so no step is longer than the coupling step); a run towards a target time
+(the end of a coupling step) shortens its steps so that the last one ends on it (``landing_step``).
+A fixed dt is checked before the run
 against the viscous and gravity bounds and against the CFL bound of the initial velocity (and of
 the free-fall speed over the fluid's height scale times ``FIXED_CFL_MARGIN``); during the run a
 fixed dt that moves any particle by more than ``MAX_COURANT`` h in one step is reported as a
@@ -24,6 +26,8 @@ SAFETY = 0.9
 FIXED_CFL_MARGIN = 2.5
 #: a particle moving more than this many h in one step is a blow-up
 MAX_COURANT = 1.0
+#: landing_step takes one step for an interval up to (1 + LANDING_SLACK) dt (rounding of t)
+LANDING_SLACK = 1e-9
 
 
 @njit(cache=True)
@@ -64,6 +68,21 @@ def stable_dt(*, h, nu, gravity, vmax, cfl):
 def adaptive_dt(*, h, nu, gravity, vmax, cfl, dt_max):
     """SAFETY x the smallest limit, capped by dt_max."""
     return min(SAFETY * stable_dt(h=h, nu=nu, gravity=gravity, vmax=vmax, cfl=cfl), dt_max)
+
+
+def landing_step(time, until, dt):
+    """(step, end time) of a step of at most ``dt`` from ``time`` towards ``until``: the interval
+    left is split into the fewest equal steps of at most dt, so that the steps land on
+    ``until`` (the coupling step's end: the fluid hands over its loads, and takes the solid's
+    motion, at the structure's time) without a sliver step at the end; the last one ends at
+    ``until`` exactly."""
+    left = until - time
+    if not left > 0.0:
+        raise ValueError(f"landing_step: time {time!r} is not before the target {until!r}")
+    n = math.ceil(left / dt - LANDING_SLACK)
+    if n <= 1:
+        return left, until
+    return left / n, time + left / n
 
 
 def check_fixed_dt(*, dt, h, nu, gravity, v0max, height, cfl):

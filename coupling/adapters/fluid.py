@@ -123,8 +123,8 @@ class FluidAdapter:
         hook = loads_ready if publish_step is not None and self.early_loads else None
         rep = None
         c0 = time.perf_counter()
-        while sol.time < t - 1e-9 * self.scene.dt:
-            rep = sol.advance(on_solid_forces=hook)
+        while sol.time < t - 1e-9 * self.scene.dt:      # the last sub-step ends on t
+            rep = sol.advance(on_solid_forces=hook, until=t)
         timing["fluid_step"] += time.perf_counter() - c0 - spent[0]
         if publish_step is not None and not report:   # no sub-step was needed to reach t
             report.update(self._publish_loads(publish_step, t, timing))

@@ -11,6 +11,7 @@ from fluid_solver.params import (BlockParams, FluidParams, PressureSolverParams,
 from fluid_solver.ppe import assemble_ppe
 from fluid_solver.solids import SolidParticles
 from fluid_solver.solver import FluidBlowUp, FluidSolver
+from fluid_solver.timestep import landing_step
 from fluid_solver.walls import WallSet
 
 G = (0.0, -9.81)
@@ -468,12 +469,40 @@ def test_fixed_dt_above_the_stability_limit_is_rejected():
         FluidSolver(params=_params(), dimension=2, gravity=G, dt=0.02)
 
 
+# ----------------------------------------------------------------------------- time step
+def test_landing_step_splits_the_interval_left_into_equal_steps():
+    assert landing_step(0.0, 1.0, 0.4) == (pytest.approx(1.0 / 3), pytest.approx(1.0 / 3))
+    assert landing_step(0.5, 1.0, 0.6) == (0.5, 1.0)             # one step, ends on the target
+    assert landing_step(0.0, 1.0 + 1e-12, 1.0) == (1.0 + 1e-12, 1.0 + 1e-12)   # rounding of t
+    with pytest.raises(ValueError, match="not before"):
+        landing_step(1.0, 1.0, 0.1)
+
+
+def test_adaptive_sub_steps_land_on_the_coupling_times():
+    """A block thrown at 7 m/s: the CFL dt (0.9 x 0.2 h / 7 = 3.9e-4 s) is below the scene dt,
+    so a 5e-4 s coupling step takes two sub-steps; they end on the coupling time (before, the
+    second ran 2.7e-4 s past it), and none is longer than the adaptive limit."""
+    blocks = (BlockParams(lower=(0.0, 0.0), upper=(0.1, 0.1), velocity=(7.0, 0.0)),)
+    s = FluidSolver(params=_params(blocks=blocks, dt_mode="adaptive",
+                                   tank=TankParams(lower=(0.0, 0.0), upper=(0.4, 0.2))),
+                    dimension=2, gravity=G, dt=5e-4)
+    for k in range(1, 4):
+        t, steps = k * 5e-4, 0
+        while s.time < t - 1e-9 * 5e-4:
+            limit = s._choose_dt()[0]
+            r = s.advance(until=t)
+            assert r.dt <= limit * (1 + 1e-12)
+            steps += 1
+        assert s.time == t
+        assert steps == 2
+
+
 # ----------------------------------------------------------------------------- blow-ups
 def test_non_finite_state_names_step_and_particle():
     s = FluidSolver(params=_params(), dimension=2, gravity=G, dt=1e-3)
     s.advance()
     s.v[17, 0] = np.nan
-    with pytest.raises(FluidBlowUp, match=r"step 1: .*particle \d+"):
+    with pytest.raises(FluidBlowUp, match=rf"^step 1 \(t = 0.001 s\): particle {s.ids[17]}: "):
         s.advance()
 
 
@@ -481,7 +510,8 @@ def test_pressure_solver_failure_reports_the_residual():
     ps = PressureSolverParams(method="bicgstab", preconditioner="none", tolerance=1e-14,
                               max_iterations=1)
     s = FluidSolver(params=_params(pressure_solver=ps), dimension=2, gravity=G, dt=1e-3)
-    with pytest.raises(FluidBlowUp, match=r"step 0: pressure solve failed: .*residual"):
+    with pytest.raises(FluidBlowUp,
+                       match=r"^step 0 \(t = 0 s\): pressure solve failed: .*residual"):
         s.advance()
 
 
