@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 
@@ -26,13 +27,19 @@ def _m(doc, **kw):
 
 @dataclass(frozen=True, kw_only=True)
 class SceneParams:
-    name: str = field(metadata=_m("scene name (names the output folder)"))
+    name: str = field(metadata=_m(
+        "scene name (names the output folder and the run's key namespace): letters, digits, "
+        "'_', '-' and '.', not starting with '-' or '.'"))
     dimension: int = field(metadata=_m("2 or 3", choices=(2, 3)))
     end_time: float = field(metadata=_m("simulated end time [s]", gt=0.0))
     dt: float = field(metadata=_m("coupling / fluid time step [s]", gt=0.0))
     gravity: Vec = field(metadata=_m("gravity vector [m/s^2] (2D: y up, 3D: z up)", length="dim"))
 
     def check(self, scene):
+        # the name becomes a path, a command-line argument and a zenoh key expression
+        if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", self.name):
+            raise ValueError(f"name: {self.name!r} is not allowed; use letters, digits, '_', "
+                             f"'-' and '.', not starting with '-' or '.'")
         if self.dt > self.end_time:
             raise ValueError(f"dt: {self.dt} exceeds end_time {self.end_time}")
 
@@ -87,6 +94,12 @@ class MonitorParams:
         if self.source == "structure" and scene.structure is None:
             raise ValueError(f"kind: monitor {self.name!r} records the structure, "
                              f"but the scene has no [structure]")
+        if self.kind == "pressure_probe" and scene.fluid.tank is not None:
+            # a probe outside the tank finds no particles and records 0 all run
+            lo, hi = scene.fluid.tank.lower, scene.fluid.tank.upper
+            if not all(lo[i] - 1e-12 <= x <= hi[i] + 1e-12 for i, x in enumerate(self.point)):
+                raise ValueError(f"point: monitor {self.name!r} probes {list(self.point)}, "
+                                 f"outside the fluid tank [{list(lo)}, {list(hi)}]")
         if self.kind.startswith("node_") and self.node not in {n.id for n in scene.structure.nodes}:
             raise ValueError(f"node: monitor {self.name!r} names node {self.node}, "
                              f"which does not exist")

@@ -11,6 +11,7 @@ documentation and allowed range in ``dataclasses.field(metadata=...)`` with the 
 so solver packages can declare their own tables with the standard library alone (they never
 import this module).  A dataclass may define ``check(self, scene)`` for cross-field rules; it
 raises ``ValueError("key: message")`` and the error is reported with the full key path.
+Every float, scalar or vector element, must be finite (TOML also allows ``inf`` and ``nan``).
 
 Written by hand because no library does "nearest valid name" errors and range metadata on
 frozen stdlib dataclasses without adding a dependency (pydantic, attrs).
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import types
 import typing
 
@@ -86,8 +88,8 @@ def _convert(tp, value, path, meta, dim):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             _fail(path, f"expected a number, got {type(value).__name__} {value!r}")
         value = float(value)
-        if value != value:
-            _fail(path, "NaN is not allowed")
+        if not math.isfinite(value):  # TOML allows nan and inf
+            _fail(path, f"{value!r} is not allowed; it must be a finite number")
     elif tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             _fail(path, f"expected an integer, got {type(value).__name__} {value!r}")
