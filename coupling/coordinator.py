@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 from .config import Scene, dumps_toml, resolved_dict
 from .output import RunOutput, write_summary
-from .participant import install_sigterm
+from .participant import PARTNER_FAILED, install_sigterm
 from .protocol import Message, ProtocolError
 from .transport import Pending, PeerLost, RemoteError, Transport, TransportTimeout
 
@@ -392,8 +392,12 @@ def main(argv=None) -> int:
                 coord.run()
                 coord.stop_all("ok")
             except (PeerLost, RemoteError, TransportTimeout, ProtocolError) as e:
-                status, reason, code = "error", str(e), 1
-                print(f"ERROR at step {coord.step + 1}: {e}", flush=True)
+                # a participant that failed (its error reply) or disappeared is to blame
+                lost = isinstance(e, (PeerLost, RemoteError))
+                status, reason, code = "error", str(e), PARTNER_FAILED if lost else 1
+                n = coord.step + 1   # the coupling step, not a solver's own (sub-)step count
+                print(f"ERROR at coupling step {n} (t = {n * scene.scene.dt:.6g} s): {e}",
+                      flush=True)
                 coord.stop_all("error", reason)
             except (KeyboardInterrupt, SystemExit) as e:
                 status, reason, code = "interrupted", f"stopped by signal ({e!r})", 130

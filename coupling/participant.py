@@ -21,6 +21,11 @@ import traceback
 from .protocol import Message, ProtocolError, decode
 from .transport import Endpoints, PeerLost, Superseded, Transport
 
+#: exit code of a process that stops because another one failed or disappeared (a participant
+#: whose coordinator is gone, the coordinator whose participant failed): the supervisor blames
+#: the other process
+PARTNER_FAILED = 3
+
 
 def install_sigterm():
     """Turn SIGTERM into SystemExit so ``finally`` blocks close sessions and files."""
@@ -62,7 +67,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
                 tr.raise_if_lost(("coordinator",))
             except PeerLost:
                 log(name, "ERROR: the coordinator disappeared; stopping")
-                return 3
+                return PARTNER_FAILED
             waited = time.monotonic() - last
             limit = idle_timeout if seen_coordinator else handshake_timeout
             if waited > limit:
@@ -106,7 +111,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             tr.reply_error(query, f"{type(e).__name__}: {e}")
             if not tr.alive("coordinator"):
                 log(name, "ERROR: the coordinator disappeared; stopping")
-                return 3
+                return PARTNER_FAILED
             log(name, f"phase {msg.body.get('phase', msg.type)} of step {msg.step} given up: {e}")
             continue
         except Exception as e:

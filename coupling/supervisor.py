@@ -4,6 +4,11 @@ The supervisor never opens Zenoh (processes are started with ``subprocess``, nev
 from a process holding a session).  When one process exits non-zero, the others get
 SIGTERM (then SIGKILL after a grace period) and the run ends with a message naming the
 process, its exit code and its last log lines.
+
+The process named is the one that failed first, by the time its exit was seen, except that an
+exit with ``PARTNER_FAILED`` (a participant whose coordinator disappeared, the coordinator
+whose participant failed) is a consequence: a process that failed for a reason of its own is
+named instead.  The others' exits are mentioned in one line.
 """
 from __future__ import annotations
 
@@ -18,11 +23,15 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from .participant import PARTNER_FAILED
+
 
 #: the progress bar's rate (and ETA) is measured over this much of the latest wall time [s]
 RATE_WINDOW = 10.0
 #: with no step done this long after the start, say why the first step can take minutes [s]
 COMPILE_HINT_AFTER = 30.0
+#: with only consequences (PARTNER_FAILED) seen, wait this long for the failure they follow [s]
+CAUSE_WAIT = 2.0
 
 
 def free_ports(n: int) -> list[int]:
@@ -45,6 +54,8 @@ class Proc:
     popen: subprocess.Popen | None = None
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=15))
     reader: threading.Thread | None = None
+    exited: float | None = None   # when the supervisor first saw it exited (monotonic)
+    stopped: bool = False         # the supervisor sent it SIGTERM
 
 
 class Supervisor:
@@ -135,6 +146,7 @@ class Supervisor:
     def terminate_all(self, *, except_: tuple[str, ...] = ()):
         alive = [p for n, p in self.procs.items() if n not in except_ and p.popen.poll() is None]
         for p in alive:
+            p.stopped = True
             try:
                 p.popen.send_signal(signal.SIGTERM)
             except ProcessLookupError:
@@ -147,27 +159,39 @@ class Supervisor:
                 os.killpg(p.popen.pid, signal.SIGKILL)
                 p.popen.wait()
 
+    def _poll(self) -> dict:
+        """Exit code (None: running) of every process; records when each exit was first seen."""
+        codes = {n: p.popen.poll() for n, p in self.procs.items()}
+        now = time.monotonic()
+        for n, c in codes.items():
+            if c is not None and self.procs[n].exited is None:
+                self.procs[n].exited = now
+        return codes
+
+    def _culprit(self, failed: list[str], codes: dict, primary: str) -> str:
+        """The failed process to name: a cause before a consequence, then the first to exit
+        (a participant before the coordinator when both were seen in the same poll)."""
+        return min(failed, key=lambda n: (codes[n] == PARTNER_FAILED, self.procs[n].exited,
+                                          n == primary))
+
     def wait(self, *, primary: str = "coordinator", finish_timeout: float = 15.0) -> int:
         """Wait for the run; returns 0 only if every process exited 0."""
         try:
             while True:
-                codes = {n: p.popen.poll() for n, p in self.procs.items()}
+                codes = self._poll()
                 failed = [n for n, c in codes.items() if c not in (None, 0)]
-                if failed == [primary]:
-                    # the coordinator reacts to a participant's failure within milliseconds;
-                    # give the failed participant a moment to exit so that it gets the blame
-                    t_end = time.monotonic() + 2.0
-                    while time.monotonic() < t_end:
+                if failed and all(codes[n] == PARTNER_FAILED for n in failed):
+                    # a consequence can exit before its cause: the coordinator has the failed
+                    # participant's error reply before that one exits, a participant sees the
+                    # coordinator's session close before the coordinator has written its summary
+                    t_end = time.monotonic() + CAUSE_WAIT
+                    while time.monotonic() < t_end and None in codes.values() and all(
+                            c in (None, 0, PARTNER_FAILED) for c in codes.values()):
                         time.sleep(0.05)
-                        codes = {n: p.popen.poll() for n, p in self.procs.items()}
-                        if any(c not in (None, 0) for n, c in codes.items() if n != primary):
-                            break
-                        if all(c is not None for c in codes.values()):
-                            break
+                        codes = self._poll()
                     failed = [n for n, c in codes.items() if c not in (None, 0)]
-                failed.sort(key=lambda n: n == primary)  # name the participant, not the coordinator
                 if failed:
-                    name = failed[0]
+                    name = self._culprit(failed, codes, primary)
                     self._report_failure(name, codes[name])
                     # let the coordinator finish its output if it is still alive
                     coord = self.procs.get(primary)
@@ -179,6 +203,7 @@ class Supervisor:
                             pass
                     self.terminate_all()
                     self._join_readers()
+                    self._report_others(name)
                     return 1
                 if codes.get(primary) == 0:
                     t_end = time.monotonic() + finish_timeout
@@ -219,12 +244,32 @@ class Supervisor:
             if p.reader is not None:
                 p.reader.join(timeout=2.0)
 
+    @staticmethod
+    def _how(code) -> str:
+        return f"was killed by signal {-code}" if code is not None and code < 0 else \
+            f"exited with code {code}"
+
     def _report_failure(self, name: str, code):
         proc = self.procs[name]
         if proc.reader is not None:
             proc.reader.join(timeout=1.0)
-        how = f"was killed by signal {-code}" if code is not None and code < 0 else \
-            f"exited with code {code}"
+        how = self._how(code)
         tail = "\n".join(f"    {line}" for line in proc.tail) or "    (no output)"
         self.failure = f"process {name!r} {how}"
         self._emit(f"FAILED: process {name!r} {how}. Last log lines:\n{tail}")
+
+    def _report_others(self, name: str):
+        """One line on the processes besides the one named that did not exit 0."""
+        others = []
+        for n, p in self.procs.items():
+            code = p.popen.poll()
+            if n == name or code == 0:
+                continue
+            if p.stopped:
+                others.append(f"{n!r} stopped by the launcher")
+            else:
+                last = next((line for line in reversed(p.tail) if "ERROR" in line),
+                            p.tail[-1] if p.tail else "")
+                others.append(f"{n!r} {self._how(code)}" + (f" ({last})" if last else ""))
+        if others:
+            self._emit("also: " + "; ".join(others))
