@@ -44,6 +44,43 @@ class WallParams:
         for i, p in enumerate(self.points):
             if len(p) != scene.dimension:
                 raise ValueError(f"points[{i}]: expected {scene.dimension} coordinates, got {len(p)}")
+        if scene.dimension == 2:
+            if self.closed and len(self.points) < 3:
+                raise ValueError("points: a closed wall needs at least 3 points")
+            _check_simple_polyline(self.points, self.closed)
+
+
+def _check_simple_polyline(points, closed):
+    """No two segments of a 2D wall that do not share a vertex may touch or cross: the wall's
+    fluid side is one side of every segment, which a crossing wall does not have."""
+    segs = [(points[k], points[k + 1]) for k in range(len(points) - 1)]
+    if closed:
+        segs.append((points[-1], points[0]))
+    n = len(segs)
+    for a in range(n):
+        for b in range(a + 2, n):
+            if closed and a == 0 and b == n - 1:       # the closing segment meets the first
+                continue
+            if _segments_meet(*segs[a], *segs[b]):
+                raise ValueError(f"points: segment {a} ({list(segs[a][0])} - {list(segs[a][1])}) "
+                                 f"meets segment {b} ({list(segs[b][0])} - {list(segs[b][1])}); "
+                                 f"a wall polyline must not cross itself")
+
+
+def _segments_meet(p, q, r, s):
+    """Whether the closed segments pq and rs share a point (orientation tests)."""
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    def within(a, b, c):        # c on the line ab: inside its bounding box
+        return (min(a[0], b[0]) <= c[0] <= max(a[0], b[0])
+                and min(a[1], b[1]) <= c[1] <= max(a[1], b[1]))
+    d1, d2, d3, d4 = orient(r, s, p), orient(r, s, q), orient(p, q, r), orient(p, q, s)
+    if ((d1 > 0) != (d2 > 0) and d1 != 0 and d2 != 0
+            and (d3 > 0) != (d4 > 0) and d3 != 0 and d4 != 0):
+        return True
+    return ((d1 == 0 and within(r, s, p)) or (d2 == 0 and within(r, s, q))
+            or (d3 == 0 and within(p, q, r)) or (d4 == 0 and within(p, q, s)))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -4,7 +4,7 @@ Every ``[[fluid.blocks]]`` entry is filled with particles at the cell centres of
 spacing ``dx`` (``lower + (k + 1/2) dx``), so a block of size ``n dx`` holds exactly ``n``
 particles per axis and adjacent blocks tile without gaps or duplicates.  Bad input is rejected
 with the key path: a block whose sizes are not (close to) multiples of dx, overlapping blocks,
-fluid outside the tank.
+fluid outside the tank, a gap between a block and a tank wall below dx.
 """
 from __future__ import annotations
 
@@ -72,6 +72,30 @@ def _check_inside_tank(blocks, tank, periodic):
                                  f"fluid.tank [{tank.lower}, {tank.upper}] along axis {k}")
 
 
+def _check_wall_gaps(blocks, tank, periodic, dx):
+    """A block face parallel to a tank wall either touches it or stands at least dx off it: a
+    gap below dx is not resolved by the lattice (the first particle should stand dx/2 from the
+    wall), and the water falls into it (a tank 0.205 m wide with a 0.2 m block at dx 0.02 m:
+    0.3 m/s in still water, against 0.8 mm/s)."""
+    if tank is None:
+        return
+    dim = len(tank.lower)
+    for i, b in enumerate(blocks):
+        for k in range(dim):
+            if periodic is not None and periodic[k]:
+                continue
+            gaps = [("lower", b.lower[k] - tank.lower[k])]
+            if not (tank.open_top and k == dim - 1):
+                gaps.append(("upper", tank.upper[k] - b.upper[k]))
+            for side, gap in gaps:
+                if DX_TOLERANCE * dx < gap < (1.0 - DX_TOLERANCE) * dx:
+                    raise ValueError(
+                        f"fluid.blocks[{i}].{side}: the block stands {gap:.6g} m = "
+                        f"{gap / dx:.3g} dx off the tank wall {side}[{k}] = "
+                        f"{getattr(tank, side)[k]:g}; a gap to a wall must be 0 (touching) or "
+                        f"at least dx = {dx:g}")
+
+
 def hydrostatic_pressure(x, top, rho0, gravity):
     """p = rho0 g . (x - x_top) for the block's own column: zero at its top particles."""
     g = np.asarray(gravity, dtype=float)
@@ -105,6 +129,7 @@ def build_lattice(params, dimension, gravity) -> FluidLattice:
             raise ValueError(f"fluid.blocks[{i}].lower: expected {dimension} coordinates")
     _check_overlap(blocks, dx)
     _check_inside_tank(blocks, params.tank, params.periodic)
+    _check_wall_gaps(blocks, params.tank, params.periodic, dx)
     xs, vs, ps, ids = [], [], [], []
     g = np.asarray(gravity, dtype=float)
     gmag = np.linalg.norm(g)

@@ -166,7 +166,7 @@ def preflight(params, dimension, gravity, dt):
     h = params.h_over_dx * params.dx
     WallSet(params=params, dimension=int(dimension),
             radius=support_radius(kernel_code(params.kernel), h),
-            gravity=np.asarray(gravity, dtype=float), x_fluid=lat.x)
+            gravity=np.asarray(gravity, dtype=float), x_fluid=lat.x).check_initial_fluid(lat.x)
     return lat.x.shape[0]
 
 
@@ -255,6 +255,7 @@ class FluidSolver:
         self.wall_clamp_events = 0     # particles moved back to the wall clearance
         self.walls = WallSet(params=params, dimension=dim, radius=self.radius,
                              gravity=self.gravity, x_fluid=x)
+        self.walls.check_initial_fluid(x)
         self.periodic = None if params.periodic is None else tuple(bool(b) for b in params.periodic)
         self._domain = self._domain_box(x, v)
         _check_fixed_dt(params, self.gravity, self.dt, x, v)

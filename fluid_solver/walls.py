@@ -519,6 +519,11 @@ def _face_frame(verts, dim, key):
         if np.dot(o - a, m) < 0:
             m = -m
         edges.append((a, m))
+    # the face is the intersection of the edges' half-spaces: it must be convex
+    scale = 1e-9 * (1 + np.max(np.abs(verts)))
+    if any(np.min((verts - a) @ m) < -scale for a, m in edges):
+        raise ValueError(f"{key}: wall polygon is not convex (or crosses itself); split it into "
+                         f"convex pieces, e.g. triangles")
     return o, n, edges
 
 
@@ -550,9 +555,35 @@ class WallSet:
             self._box = (np.zeros(dimension), np.zeros(dimension), none, none)
         self._build_faces(params.walls, x_fluid, params.dx)
 
+    def check_initial_fluid(self, x_fluid):
+        """The initial fluid a polygon face acts on (within the support, over the face) must
+        lie in front of it, at least the clearance away.  An IERP wall is one-sided: fluid
+        behind it (a wall drawn through a block, a closed polygon inside one, a thin baffle
+        with water on both sides) is mirrored to the wrong side; in a still tank cut by a wall
+        the water reached 1.4 m/s within 20 steps.  ValueError naming fluid.walls[k].points."""
+        for f in range(len(self.face_wall)):
+            n = self.face_normal[f]
+            d = (x_fluid - self.face_origin[f]) @ n           # towards the fluid side
+            near = np.abs(d) < self.radius
+            for e in range(self.n_edges[f]):
+                near &= ((x_fluid - d[:, None] * n - self.edge_q[f, e]) @ self.edge_m[f, e]
+                         >= -self.tol)
+            bad = near & (d < self.clearance)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[np.argmin(d[bad])])
+                where = "behind" if d[i] < 0.0 else "in front of"
+                raise ValueError(
+                    f"fluid.walls[{self.face_wall[f]}].points: the wall cuts the initial fluid: "
+                    f"the particle at {x_fluid[i].tolist()} lies {abs(d[i]):.3g} m {where} it (a "
+                    f"wall is one-sided: the fluid near it must lie on one side, at least "
+                    f"{self.clearance:.3g} m = {CLEARANCE:g} dx in front; move the wall or the "
+                    f"block, and give a plate with water on both sides a thickness, as a closed "
+                    f"polygon)")
+
     def _build_faces(self, walls, x_fluid, dx):
         dim = self.dim
         origin, normal, eq, em, ne = [], [], [], [], []
+        self.face_wall = []             # the [[fluid.walls]] entry of each face
         for w, wall in enumerate(walls):
             key = f"fluid.walls[{w}].points"
             faces = _faces_of_wall(wall.points, wall.closed, dim)
@@ -574,6 +605,7 @@ class WallSet:
             sign = 1.0 if votes > 0 else -1.0
             for o, n, edges in frames:
                 origin.append(o), normal.append(sign * n), ne.append(len(edges))
+                self.face_wall.append(w)
                 eq.append([q for q, _ in edges]), em.append([m for _, m in edges])
         nf = len(origin)
         emax = max(ne) if ne else 1

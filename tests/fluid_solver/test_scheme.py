@@ -464,6 +464,45 @@ def test_bad_input_is_rejected_with_the_key_path(change, key):
         FluidSolver(params=_params(**change), dimension=2, gravity=G, dt=1e-3)
 
 
+_SQUARE = ((0.03, 0.03), (0.07, 0.03), (0.07, 0.07), (0.03, 0.07))
+
+
+@pytest.mark.parametrize("change, key, what", [
+    # a gap below dx between a block and a tank wall (here 0.5 dx)
+    (dict(tank=TankParams(lower=(0.0, 0.0), upper=(0.105, 0.2))), "fluid.blocks[0].upper",
+     "0.5 dx off the tank wall"),
+    # a wall drawn through the block, a closed polygon inside it
+    (dict(walls=(WallParams(points=((0.05, -0.05), (0.05, 0.15))),)), "fluid.walls[0].points",
+     "cuts the initial fluid"),
+    (dict(walls=(WallParams(points=_SQUARE, closed=True),)), "fluid.walls[0].points",
+     "cuts the initial fluid"),
+    # a wall that crosses itself, a closed wall of two points (above the water)
+    (dict(walls=(WallParams(points=((0.02, 0.12), (0.08, 0.18), (0.08, 0.12), (0.02, 0.18)),
+                            closed=True),)), "fluid.walls[0].points", "must not cross itself"),
+    (dict(walls=(WallParams(points=((0.02, 0.12), (0.08, 0.18)), closed=True),)),
+     "fluid.walls[0].points", "at least 3 points"),
+])
+def test_geometry_the_lattice_cannot_resolve_is_rejected(change, key, what):
+    with pytest.raises(ValueError, match="^" + re.escape(key) + ".*" + re.escape(what)):
+        FluidSolver(params=_params(**change), dimension=2, gravity=G, dt=1e-3)
+
+
+def test_a_wall_on_the_face_of_the_block_or_a_dx_gap_is_accepted():
+    lid = WallParams(points=((0.0, 0.1), (0.1, 0.1)))
+    FluidSolver(params=_params(walls=(lid,)), dimension=2, gravity=G, dt=1e-3)
+    FluidSolver(params=_params(tank=TankParams(lower=(0.0, 0.0), upper=(0.11, 0.2))),
+                dimension=2, gravity=G, dt=1e-3)
+
+
+def test_a_non_convex_3d_wall_polygon_is_rejected():
+    dart = ((0.0, 0.0, 0.15), (0.1, 0.0, 0.15), (0.05, 0.02, 0.15), (0.0, 0.1, 0.15))
+    p = FluidParams(dx=0.02, tank=TankParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.1, 0.2)),
+                    blocks=(BlockParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.1, 0.1)),),
+                    walls=(WallParams(points=dart),))
+    with pytest.raises(ValueError, match=r"^fluid\.walls\[0\]\.points: .*not convex"):
+        FluidSolver(params=p, dimension=3, gravity=(0.0, 0.0, -9.81), dt=1e-3)
+
+
 def test_fixed_dt_above_the_stability_limit_is_rejected():
     with pytest.raises(ValueError, match=r"^scene\.dt: .*limit"):
         FluidSolver(params=_params(), dimension=2, gravity=G, dt=0.02)
