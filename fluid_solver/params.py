@@ -233,6 +233,15 @@ class FluidParams:
             raise ValueError(f"periodic: expected {scene.dimension} entries")
         if self.periodic is not None and self.tank is None:
             raise ValueError("periodic: periodic axes need [fluid.tank] to give the period")
+        if self.tank is not None:       # a wall wholly outside the box acts on nothing
+            lo, hi = self.tank.lower, self.tank.upper
+            for k, wall in enumerate(self.walls):
+                pts = [p for p in wall.points if len(p) == len(lo)]
+                if pts and any(min(p[a] for p in pts) > hi[a] and not (
+                        a == len(lo) - 1 and self.tank.open_top) or max(p[a] for p in pts) < lo[a]
+                        for a in range(len(lo))):
+                    raise ValueError(f"walls[{k}].points: the wall lies outside the tank box "
+                                     f"[{list(lo)}, {list(hi)}] (units are metres)")
         if self.pressure_solver.method == "cg" and self.pressure_solver.preconditioner == "ilu":
             raise ValueError("pressure_solver.preconditioner: 'ilu' is not symmetric, so CG "
                              "(pressure_solver.method = 'cg') cannot use it; choose 'amg', "

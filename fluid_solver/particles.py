@@ -8,12 +8,22 @@ fluid outside the tank, a gap between a block and a tank wall below dx.
 """
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from .kernel import kernel_code, support_radius
+
 #: a block size may differ from a multiple of dx by this fraction of dx
 DX_TOLERANCE = 1e-6
+#: memory of a run per fluid particle, bytes = PAIR_BYTES x pairs per particle + PARTICLE_BYTES,
+#: pairs = the lattice sites within the kernel support.  Measured peak, full_inverse, h/dx 1.5:
+#: 2.5-2.9 kB per particle in 2D (25k, 100k), 6.9 kB in 3D (98k; 95 pairs); these constants
+#: give 1.8 and 5.8 kB, so that only runs that cannot fit are refused (check_memory)
+PAIR_BYTES = 48
+PARTICLE_BYTES = 400
 
 
 @dataclass(frozen=True)
@@ -36,6 +46,56 @@ def _cells(lower, upper, dx, key):
                              f"it must be a positive whole multiple of dx = {dx:g}")
         n.append(k)
     return n
+
+
+def lattice_size(blocks, dx):
+    """Number of particles the blocks hold (before any are removed), without building them."""
+    return sum(math.prod(float(max(round((hi - lo) / dx), 0))
+                         for lo, hi in zip(b.lower, b.upper)) for b in blocks)
+
+
+def available_memory():
+    """Bytes of memory available to a new run: MemAvailable, or the address-space limit
+    (ulimit -v) if lower; None where neither is known."""
+    free = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    free = int(line.split()[1]) * 1024
+    except OSError:
+        try:
+            free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            pass
+    try:
+        import resource
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if limit != resource.RLIM_INFINITY:
+            free = limit if free is None else min(free, limit)
+    except (ImportError, OSError, ValueError):
+        pass
+    return free
+
+
+def check_memory(params, dimension, available=None):
+    """Refuse, before any particle is made, a run whose fluid cannot fit in the memory
+    available (a dx typed a few orders too small otherwise ends in a MemoryError or the
+    kernel's OOM kill, minutes later).  ``available``: bytes (default: available_memory())."""
+    dx = params.dx
+    if not params.blocks:
+        return
+    n = lattice_size(params.blocks, dx)
+    radius = support_radius(kernel_code(params.kernel), params.h_over_dx * dx) / dx
+    pairs = math.pi * radius ** 2 if dimension == 2 else 4.0 / 3.0 * math.pi * radius ** 3
+    each = PAIR_BYTES * pairs + PARTICLE_BYTES
+    need = n * each
+    available = available_memory() if available is None else available
+    if available is not None and need > available:
+        raise ValueError(f"fluid.dx: {dx:g} m makes {n:.3g} fluid particles, which need about "
+                         f"{need / 2**30:.3g} GiB ({each / 1024:.1f} kB each at h/dx "
+                         f"{params.h_over_dx:g}); {available / 2**30:.3g} GiB is available: "
+                         f"increase fluid.dx")
 
 
 def block_positions(lower, upper, dx, key="fluid.blocks"):
@@ -130,6 +190,7 @@ def build_lattice(params, dimension, gravity) -> FluidLattice:
     _check_overlap(blocks, dx)
     _check_inside_tank(blocks, params.tank, params.periodic)
     _check_wall_gaps(blocks, params.tank, params.periodic, dx)
+    check_memory(params, dimension)
     xs, vs, ps, ids = [], [], [], []
     g = np.asarray(gravity, dtype=float)
     gmag = np.linalg.norm(g)

@@ -481,10 +481,24 @@ _SQUARE = ((0.03, 0.03), (0.07, 0.03), (0.07, 0.07), (0.03, 0.07))
                             closed=True),)), "fluid.walls[0].points", "must not cross itself"),
     (dict(walls=(WallParams(points=((0.02, 0.12), (0.08, 0.18)), closed=True),)),
      "fluid.walls[0].points", "at least 3 points"),
+    # a wall wholly outside the tank (here in the wrong units, mm)
+    (dict(walls=(WallParams(points=((50.0, 50.0), (60.0, 50.0))),)), "fluid.walls[0].points",
+     "outside the tank box"),
 ])
 def test_geometry_the_lattice_cannot_resolve_is_rejected(change, key, what):
     with pytest.raises(ValueError, match="^" + re.escape(key) + ".*" + re.escape(what)):
         FluidSolver(params=_params(**change), dimension=2, gravity=G, dt=1e-3)
+
+
+def test_a_fluid_too_large_for_the_memory_is_refused_before_any_particle_is_made():
+    from fluid_solver.particles import check_memory
+    p = _params()                       # 100 particles, ~1.8 kB each
+    check_memory(p, 2, available=10**6)
+    with pytest.raises(ValueError, match=r"^fluid\.dx: 0\.01 m makes 100 fluid particles, "
+                                         r"which need about .* GiB .* increase fluid\.dx"):
+        check_memory(p, 2, available=10**5)
+    with pytest.raises(ValueError, match=r"^fluid\.dx: 1e-08 m makes 1e\+14 fluid particles"):
+        FluidSolver(params=_params(dx=1e-8), dimension=2, gravity=G, dt=1e-3)
 
 
 def test_a_wall_on_the_face_of_the_block_or_a_dx_gap_is_accepted():
