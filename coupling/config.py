@@ -8,6 +8,7 @@ everything before any process starts.  A scene models only what it declares: wit
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import re
 import tomllib
@@ -31,7 +32,8 @@ class SceneParams:
         "scene name (names the output folder and the run's key namespace): letters, digits, "
         "'_', '-' and '.', not starting with '-' or '.'"))
     dimension: int = field(metadata=_m("2 or 3", choices=(2, 3)))
-    end_time: float = field(metadata=_m("simulated end time [s]", gt=0.0))
+    end_time: float = field(metadata=_m(
+        "simulated end time [s]; the run takes the whole steps of dt that reach it", gt=0.0))
     dt: float = field(metadata=_m("coupling / fluid time step [s]", gt=0.0))
     gravity: Vec = field(metadata=_m("gravity vector [m/s^2] (2D: y up, 3D: z up)", length="dim"))
 
@@ -179,7 +181,9 @@ class Scene:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.scene.end_time / self.scene.dt))
+        # whole steps that reach end_time (not fewer: round() stopped 0.1 s at 0.0986 s for
+        # dt 2.9 ms); the slack keeps an end_time that is a multiple of dt from a step more
+        return max(math.ceil(self.scene.end_time / self.scene.dt - 1e-9), 1)
 
     def check(self, scene):
         if not self.participants:

@@ -105,3 +105,11 @@ def test_pressure_probe_without_a_tank_is_not_checked():
     d["fluid"]["walls"] = [{"points": [[0.0, 0.4], [0.0, 0.0], [0.2, 0.0], [0.2, 0.4]]}]
     d["output"]["monitors"][0]["point"] = [5.0, 5.0]
     assert parse_scene(d).output.monitors[0].point == (5.0, 5.0)
+
+
+def test_the_run_takes_the_whole_steps_that_reach_end_time():
+    d = hydro()
+    d["scene"].update(end_time=0.1, dt=0.0029)        # 34.5 steps: 35, to 0.1015 s
+    assert parse_scene(d).n_steps == 35
+    d["scene"].update(end_time=0.3, dt=0.001)         # 0.3 / 0.001 = 299.99999999999994
+    assert parse_scene(d).n_steps == 300
