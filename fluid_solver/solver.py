@@ -634,6 +634,10 @@ class FluidSolver:
         return self._precond.builds
 
     def fields(self):
+        """The particle fields of an output frame.  ``rho`` is the number-density estimate
+        rho0 n_i / n_ref of the step's start positions (the step needs n_i there, before it
+        moves the particles), so it lags ``x`` by one step: a pass of its own over the new
+        pairs would cost a neighbour search per frame."""
         return {"x": self.x.copy(), "v": self.v.copy(), "p": self.p.copy(), "rho": self.rho.copy(),
                 "vol": self.vol.copy(), "kind": self.kind.copy(), "id": self.ids.copy()}
 
