@@ -562,8 +562,17 @@ class FluidSolver:
             bad |= ~np.all(np.isfinite(a), axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0]) + offset
-            raise FluidBlowUp(f"{self._step_label()}: particle {self.ids[i]}: non-finite {what} "
+            raise FluidBlowUp(f"{self._step_label()}: {self._particle_label(i)}: non-finite {what} "
                               f"(x={self.x[i].tolist()}, v={self.v[i].tolist()})")
+
+    def _particle_label(self, i):
+        """'particle ID' of storage row i; a solid particle also names its member and element:
+        the structure moves it (move_solids), so a blow-up there is the structure's motion."""
+        if i < self.n_fluid:
+            return f"particle {self.ids[i]}"
+        k = i - self.n_fluid
+        return (f"solid particle {self.ids[i]} (member {self.solids.member[k]}, element "
+                f"{self.solids.element[k]}: placed by the structure's motion)")
 
     def _step_label(self):
         """'step N (t = T s)' of the step being taken: N counts the fluid's (sub-)steps from 0,
@@ -579,15 +588,15 @@ class FluidSolver:
         bad, imax, d2max, out = _state_scan(x, self.x, v, p, lo, hi, ~per)
         if bad >= 0:
             i = bad
-            raise FluidBlowUp(f"{step}: particle {self.ids[i]} has a non-finite state "
+            raise FluidBlowUp(f"{step}: {self._particle_label(i)} has a non-finite state "
                               f"(x={x[i].tolist()}, v={v[i].tolist()}, p={p[i]})")
         if len(x) and np.sqrt(d2max) > MAX_COURANT * self.h:
-            raise FluidBlowUp(f"{step}: particle {self.ids[imax]} moved {np.sqrt(d2max):.3g} m > "
+            raise FluidBlowUp(f"{step}: {self._particle_label(imax)} moved {np.sqrt(d2max):.3g} m > "
                               f"{MAX_COURANT:g} h in one step (dt = {dt:g} s too large, or the "
                               f"flow blew up)")
         if out >= 0:
             i = out
-            raise FluidBlowUp(f"{step}: particle {self.ids[i]} left the domain [{lo.tolist()}, "
+            raise FluidBlowUp(f"{step}: {self._particle_label(i)} left the domain [{lo.tolist()}, "
                               f"{hi.tolist()}] at x={x[i].tolist()}")
         if per.any():
             T = self.params.tank
@@ -609,6 +618,7 @@ class FluidSolver:
         vel = np.asarray(velocity, dtype=float).reshape(ns, dim)
         if ns == 0:
             return
+        self._check_solid_motion(du)
         if volume_correction:
             xs = self.x[nf:]
             pairs = self._volume_pairs    # eq 36's same-member pair topology, cached
@@ -625,6 +635,32 @@ class FluidSolver:
             self.mass[nf:] = self.params.rho0 * self.vol[nf:]
         self.x[nf:] += du
         self.v[nf:] = vel
+
+    def _check_solid_motion(self, du):
+        """The structure's motion of the solid particles (move_solids) must be finite, keep
+        them in the fluid domain and move none by more than MAX_COURANT h per coupling step
+        (the fluid's own bound per step): a member flung metres in one step is reported here,
+        naming the member, not later as a fluid particle leaving the domain."""
+        nf = self.n_fluid
+        d = np.sqrt(np.sum(du * du, axis=1))
+        x_new = self.x[nf:] + du
+        lo, hi = self._domain
+        per = np.zeros(len(lo), dtype=bool) if self.periodic is None else np.array(self.periodic)
+        outside = np.any(((x_new < lo) | (x_new > hi)) & ~per, axis=1)
+        where = f"{self._step_label()}: the structure's motion"
+        if not np.all(np.isfinite(d)):
+            k = int(np.flatnonzero(~np.isfinite(d))[0])
+            raise FluidBlowUp(f"{where} of {self._particle_label(nf + k)} is not finite")
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            raise FluidBlowUp(f"{where} takes {self._particle_label(nf + k)} out of the fluid "
+                              f"domain [{lo.tolist()}, {hi.tolist()}], to x={x_new[k].tolist()} "
+                              f"(displacement {d[k]:.3g} m in one coupling step)")
+        k = int(np.argmax(d))
+        if d[k] > MAX_COURANT * self.h:
+            raise FluidBlowUp(f"{where} moves {self._particle_label(nf + k)} by {d[k]:.3g} m > "
+                              f"{MAX_COURANT:g} h = {MAX_COURANT * self.h:.3g} m in one coupling "
+                              f"step: lower scene.dt, or check the structure's loads")
 
     # ------------------------------------------------------------------ output
     @property

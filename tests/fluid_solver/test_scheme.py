@@ -595,3 +595,17 @@ def test_solid_particles_api():
     vol = s.fields()["vol"][s.n_fluid:]
     assert vol[:3].sum() == pytest.approx(3e-4 * 1.01) and vol[3:].sum() == pytest.approx(3e-4)
     assert s.fields()["kind"].tolist() == [0] * 94 + [1] * 6
+
+
+def test_a_structure_motion_that_flings_a_member_is_reported_naming_it():
+    s = FluidSolver(params=_params(), dimension=2, gravity=G, dt=1e-3, solids=_solid_bar())
+    s.advance()
+    x0 = s.solid_positions()
+    big = np.tile([0.0, -7.5], (6, 1))                 # 7.5 m down: out of the domain
+    with pytest.raises(FluidBlowUp, match=r"^step 1 \(t = 0.001 s\): the structure's motion "
+                                          r"takes solid particle \d+ \(member 0, element 0"):
+        s.move_solids(big, np.zeros((6, 2)), None, True)
+    jump = np.tile([0.02, 0.0], (6, 1))                # 0.02 m > h = 0.015 m in one step
+    with pytest.raises(FluidBlowUp, match=r"moves solid particle \d+ .* by 0.02 m > 1 h"):
+        s.move_solids(jump, np.zeros((6, 2)), None, True)
+    assert np.array_equal(s.solid_positions(), x0)     # a refused motion moves nothing
