@@ -17,13 +17,16 @@ import uuid
 
 from coupling.config import describe_all, load_scene
 from coupling.schema import ConfigError
-from coupling.supervisor import Supervisor, free_ports
+from coupling.supervisor import Supervisor, free_ports, interrupt_on
 
 
 def main(argv=None) -> int:
     # Ctrl-C stops the run even when launch.py was started from a background job of a
-    # non-interactive shell, which starts it with SIGINT ignored (Python then keeps SIG_IGN)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # non-interactive shell, which starts it with SIGINT ignored (Python then keeps SIG_IGN);
+    # SIGTERM stops it the same way (exit 143; it used to kill launch.py alone, and the
+    # coordinator then failed writing to the closed pipe)
+    interrupt_on(signal.SIGINT)
+    interrupt_on(signal.SIGTERM)
     ap = argparse.ArgumentParser(prog="launch.py", description=__doc__.split("\n\n")[1])
     ap.add_argument("scene", nargs="?", help="scene file (TOML), e.g. configs/quickstart.toml")
     ap.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")

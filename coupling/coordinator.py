@@ -392,15 +392,20 @@ def main(argv=None) -> int:
                 coord.run()
                 coord.stop_all("ok")
             except (PeerLost, RemoteError, TransportTimeout, ProtocolError) as e:
-                # a participant that failed (its error reply) or disappeared is to blame
-                lost = isinstance(e, (PeerLost, RemoteError))
-                status, reason, code = "error", str(e), PARTNER_FAILED if lost else 1
+                # a participant that failed (its error reply), disappeared or did not answer
+                # is to blame: the BLAME line names it to the launcher, which names it as
+                # hung if it is still running (supervisor.Supervisor.wait)
+                who = getattr(e, "who", None)
+                status, reason, code = "error", str(e), PARTNER_FAILED if who else 1
                 n = coord.step + 1   # the coupling step, not a solver's own (sub-)step count
                 print(f"ERROR at coupling step {n} (t = {n * scene.scene.dt:.6g} s): {e}",
                       flush=True)
+                if who:
+                    print(f"BLAME {who} {reason.removeprefix(f'process {who!r} ')}", flush=True)
                 coord.stop_all("error", reason)
-            except (KeyboardInterrupt, SystemExit) as e:
-                status, reason, code = "interrupted", f"stopped by signal ({e!r})", 130
+            except (KeyboardInterrupt, SystemExit) as e:  # SystemExit: SIGTERM (install_sigterm)
+                sig = "SIGINT" if isinstance(e, KeyboardInterrupt) else "SIGTERM"
+                status, reason, code = "interrupted", f"stopped by a signal ({sig})", 130
                 coord.stop_all("error", "interrupted")
     except Exception as e:
         status, reason, code = "error", f"{type(e).__name__}: {e}", 1

@@ -25,12 +25,17 @@ from .transport import Endpoints, PeerLost, Superseded, Transport
 #: whose coordinator is gone, the coordinator whose participant failed): the supervisor blames
 #: the other process
 PARTNER_FAILED = 3
+#: the exit code of the SIGTERM ``install_sigterm`` turned into SystemExit, once one came: raised
+#: inside a numba function, that SystemExit surfaces as a SystemError instead
+terminated: int | None = None
 
 
 def install_sigterm():
     """Turn SIGTERM into SystemExit so ``finally`` blocks close sessions and files."""
     def _handler(signum, frame):
-        raise SystemExit(128 + signum)
+        global terminated
+        terminated = 128 + signum
+        raise SystemExit(terminated)
     signal.signal(signal.SIGTERM, _handler)
 
 
@@ -115,6 +120,8 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             log(name, f"phase {msg.body.get('phase', msg.type)} of step {msg.step} given up: {e}")
             continue
         except Exception as e:
+            if terminated is not None:  # stopped by the launcher, not a failure of the phase
+                raise SystemExit(terminated) from None
             reason = f"{type(e).__name__}: {e}"
             tr.reply_error(query, reason)
             log(name, "ERROR: " + reason)

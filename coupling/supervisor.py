@@ -8,7 +8,13 @@ process, its exit code and its last log lines.
 The process named is the one that failed first, by the time its exit was seen, except that an
 exit with ``PARTNER_FAILED`` (a participant whose coordinator disappeared, the coordinator
 whose participant failed) is a consequence: a process that failed for a reason of its own is
-named instead.  The others' exits are mentioned in one line.
+named instead.  The others' exits are mentioned in one line.  A process that does not answer
+(hung, or stopped by SIGSTOP) fails no exit of its own: the coordinator, which stops the run
+for it, names it in a ``BLAME <name> <what happened>`` line, and with only consequences seen,
+the process named there is blamed as hung if it is still running.
+
+SIGTERM (``interrupt_on``) stops the run like Ctrl-C: every process is stopped and ``wait``
+returns 128 + the signal's number (130 for SIGINT, 143 for SIGTERM).
 """
 from __future__ import annotations
 
@@ -32,6 +38,13 @@ RATE_WINDOW = 10.0
 COMPILE_HINT_AFTER = 30.0
 #: with only consequences (PARTNER_FAILED) seen, wait this long for the failure they follow [s]
 CAUSE_WAIT = 2.0
+
+
+def interrupt_on(signum: int):
+    """Make ``signum`` stop the run as Ctrl-C does (KeyboardInterrupt, with the signal)."""
+    def _handler(sig, frame):
+        raise KeyboardInterrupt(sig)
+    signal.signal(signum, _handler)
 
 
 def free_ports(n: int) -> list[int]:
@@ -71,6 +84,7 @@ class Supervisor:
         self._started = time.monotonic()
         self._hinted = False
         self.failure: str | None = None
+        self.blame: tuple[str, str] | None = None   # (process, what happened): a BLAME line
 
     # -- output -------------------------------------------------------------------------
     def _emit(self, text: str):
@@ -127,6 +141,10 @@ class Supervisor:
                 if now - last_bar > (0.2 if self.stream.isatty() else 5.0):
                     last_bar = now
                     self._bar()
+                continue
+            if line.startswith("BLAME "):
+                who, _, what = line[6:].partition(" ")
+                self.blame = (who, what)
                 continue
             proc.tail.append(line)
             if not self.quiet or "ERROR" in line:
@@ -191,16 +209,27 @@ class Supervisor:
                         codes = self._poll()
                     failed = [n for n, c in codes.items() if c not in (None, 0)]
                 if failed:
-                    name = self._culprit(failed, codes, primary)
-                    self._report_failure(name, codes[name])
-                    # let the coordinator finish its output if it is still alive
+                    name, how = self._culprit(failed, codes, primary), None
+                    if (codes[name] == PARTNER_FAILED and self.blame
+                            and codes.get(self.blame[0], 0) is None):
+                        # only consequences, and the one the coordinator blames still runs
+                        name, how = self.blame[0], f"{self.blame[1]}; it is still running " \
+                                                   f"(hung): stopped"
+                    self._report_failure(name, codes[name], how)
+                    # let the coordinator finish its output if it is still alive: it sees the
+                    # failure and stops the others itself (stopped first, a participant failed
+                    # its phase, and the coordinator stored that as the reason); after
+                    # CAUSE_WAIT, stopping them releases a coordinator waiting on one
                     coord = self.procs.get(primary)
                     if coord is not None and name != primary and coord.popen.poll() is None:
-                        self.terminate_all(except_=(primary,))
                         try:
-                            coord.popen.wait(timeout=self.grace + 2.0)
+                            coord.popen.wait(timeout=CAUSE_WAIT)
                         except subprocess.TimeoutExpired:
-                            pass
+                            self.terminate_all(except_=(primary,))
+                            try:
+                                coord.popen.wait(timeout=self.grace + 2.0)
+                            except subprocess.TimeoutExpired:
+                                pass
                     self.terminate_all()
                     self._join_readers()
                     self._report_others(name)
@@ -224,11 +253,14 @@ class Supervisor:
                     return 0
                 self._compile_hint()
                 time.sleep(0.05)
-        except KeyboardInterrupt:
-            self._emit("interrupted: stopping all processes")
+        except KeyboardInterrupt as e:   # Ctrl-C, or a signal given to interrupt_on
+            signum = e.args[0] if e.args else signal.SIGINT
+            name = signal.Signals(signum).name
+            self.failure = f"stopped by {name}"
+            self._emit(f"interrupted by {name}: stopping all processes")
             self.terminate_all()
             self._join_readers()
-            return 130
+            return 128 + signum
 
     def _compile_hint(self):
         if (self._hinted or self.quiet or self.progress
@@ -249,11 +281,11 @@ class Supervisor:
         return f"was killed by signal {-code}" if code is not None and code < 0 else \
             f"exited with code {code}"
 
-    def _report_failure(self, name: str, code):
+    def _report_failure(self, name: str, code, how: str | None = None):
         proc = self.procs[name]
-        if proc.reader is not None:
+        if proc.reader is not None and code is not None:
             proc.reader.join(timeout=1.0)
-        how = self._how(code)
+        how = how or self._how(code)
         tail = "\n".join(f"    {line}" for line in proc.tail) or "    (no output)"
         self.failure = f"process {name!r} {how}"
         self._emit(f"FAILED: process {name!r} {how}. Last log lines:\n{tail}")

@@ -18,14 +18,23 @@ import zenoh
 from .protocol import Keys, Message, ProtocolError, decode, encode
 
 PARTICIPANTS = ("coordinator", "fluid", "structure")
+#: Zenoh's default lease (transport/link/tx/lease): a peer silent this long is dropped [s]
+LEASE = 10.0
 
 
 class TransportTimeout(TimeoutError):
-    pass
+    """No answer in time; ``who``: the process that did not answer, if one is to blame."""
+    def __init__(self, text: str, who: str | None = None):
+        super().__init__(text)
+        self.who = who
 
 
 class PeerLost(RuntimeError):
-    """A process whose liveliness token disappeared."""
+    """A process whose liveliness token disappeared, or whose session closed before it
+    answered a request."""
+    def __init__(self, text: str, who: str | None = None):
+        super().__init__(text)
+        self.who = who
 
 
 class Superseded(RuntimeError):
@@ -103,7 +112,10 @@ class Transport:
             except Exception:  # undeclare after the peer vanished can fail; closing still must happen
                 pass
         self._entities.clear()
-        self.session.close()
+        try:
+            self.session.close()
+        except zenoh.ZError as e:  # times out (10 s) while a stopped peer's endpoint is redialled
+            print(f"warning: closing the Zenoh session: {e}", flush=True)
         self.session = None
 
     # -- liveliness ---------------------------------------------------------------------
@@ -138,7 +150,8 @@ class Transport:
             except queue.Empty:
                 return
             if who in names:
-                raise PeerLost(f"process {who!r} disappeared (its liveliness token was dropped)")
+                raise PeerLost(f"process {who!r} disappeared (its liveliness token was dropped)",
+                               who)
 
     # -- queries (control) --------------------------------------------------------------
     def queryable(self, key: str) -> "queue.Queue":
@@ -163,11 +176,12 @@ class Transport:
         replies = self.session.get(key, payload=encode(msg, run_id=self.run_id),
                                    timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK,
                                    express=True)
-        return Pending(target=target, key=key, msg=msg, timeout=timeout, replies=replies)
+        return Pending(target=target, key=key, msg=msg, timeout=timeout, replies=replies,
+                       t0=time.monotonic())
 
     def collect(self, pending: "Pending", *, expect=None) -> Message:
         """The one reply to a sent request (RemoteError if it is an error reply)."""
-        got = None
+        got, timed_out = None, False
         for r in pending.replies:
             if r.ok is not None:
                 got = decode(r.ok.payload.to_bytes(), run_id=self.run_id, expect=expect,
@@ -179,16 +193,38 @@ class Transport:
                 except ProtocolError:  # an error from zenoh itself, e.g. b"Timeout"
                     if raw.strip().lower() != b"timeout":
                         raise RemoteError(pending.target, raw.decode(errors="replace")) from None
+                    timed_out = True
                     break
                 raise RemoteError(pending.target, err.body.get("reason", "?"))
         if got is None:
-            state = "alive" if self.alive(pending.target) else "not alive"
-            msg = pending.msg
-            raise TransportTimeout(f"process {pending.target!r} did not answer {msg.type!r} "
-                                   f"{msg.body.get('phase', '')} within {pending.timeout:.0f} s "
-                                   f"(it is {state}; transport.step_timeout, "
-                                   f"transport.first_steps_timeout for steps 0-2)")
+            raise self._no_reply(pending, timed_out)
         return got
+
+    @staticmethod
+    def _no_reply(pending: "Pending", timed_out: bool) -> Exception:
+        """Why a request got no reply.  Its reply stream ends early, without a reply, when the
+        target's session closes: at once when the process dies (its sockets close), after the
+        Zenoh lease when it stops running (SIGSTOP).  Its liveliness token goes at about the
+        same moment, so ``alive`` cannot tell (it said "alive" for a process killed by
+        SIGKILL).  ``waited`` is counted to now, when the reply is collected: an upper bound."""
+        who, msg = pending.target, pending.msg
+        what = f"{msg.type!r} {msg.body.get('phase', '')}".rstrip() + f" of step {msg.step}"
+        waited = time.monotonic() - pending.t0
+        if timed_out or waited >= pending.timeout:
+            limit = ("" if msg.type == "stop" else
+                     "transport.handshake_timeout; " if msg.type in ("hello", "setup") else
+                     "transport.first_steps_timeout; " if msg.step <= 2 else
+                     "transport.step_timeout; ")
+            return TransportTimeout(f"process {who!r} did not answer {what} within the "
+                                    f"{pending.timeout:.0f} s limit ({limit}waited "
+                                    f"{waited:.1f} s)", who)
+        if waited >= 0.8 * LEASE:
+            return PeerLost(f"process {who!r} did not answer {what} for {waited:.1f} s: its "
+                            f"Zenoh session closed without a reply (the process exited, or was "
+                            f"silent for the Zenoh lease, {LEASE:.0f} s; the reply's limit is "
+                            f"{pending.timeout:.0f} s)", who)
+        return PeerLost(f"process {who!r} disappeared during {what}: its Zenoh session closed "
+                        f"within {waited:.2f} s of the request, without a reply", who)
 
     def request(self, target: str, msg: Message, *, timeout: float, expect=None) -> Message:
         """Send ``msg`` to ``target``'s control queryable and return its one reply."""
@@ -249,6 +285,7 @@ class Pending:
     msg: Message
     timeout: float
     replies: object
+    t0: float          # when it was sent (monotonic)
 
 
 class RemoteError(RuntimeError):

@@ -128,6 +128,38 @@ def test_only_consequences_name_the_first_of_them(tmp_path):
     assert sup.failure == f"process 'fluid' exited with code {PARTNER_FAILED}", log
 
 
+def test_a_participant_the_coordinator_blames_is_named_hung_while_it_still_runs(tmp_path):
+    """A hung participant fails no exit of its own: the coordinator's BLAME line names it."""
+    coordinator = f"""
+        print("ERROR at coupling step 7 (t = 0.007 s): process 'fluid' did not answer ...")
+        print("BLAME fluid did not answer 'phase' fluid_1_5 of step 7 within the 120 s limit "
+              "(transport.step_timeout; waited 120.0 s)", flush=True)
+        sys.exit({PARTNER_FAILED})
+    """
+    code, log, sup = run_dummies(tmp_path, coordinator=coordinator, fluid=IDLE, structure=IDLE)
+    assert code == 1
+    assert sup.failure == ("process 'fluid' did not answer 'phase' fluid_1_5 of step 7 within "
+                           "the 120 s limit (transport.step_timeout; waited 120.0 s); it is "
+                           "still running (hung): stopped"), log
+    assert "BLAME" not in log
+    assert (f"also: 'coordinator' exited with code {PARTNER_FAILED} (ERROR at coupling step 7"
+            in log), log
+    assert "'structure' stopped by the launcher" in log
+
+
+def test_a_blamed_participant_that_exited_is_named_by_its_exit(tmp_path):
+    """The BLAME line does not override an exit of the participant's own (killed, here)."""
+    code, log, sup = run_dummies(
+        tmp_path, fluid="mark('gone'); os.kill(os.getpid(), 9)",
+        coordinator=f"""
+            wait_for("gone")
+            print("BLAME fluid disappeared during 'phase' fluid_1_5 of step 7: ...", flush=True)
+            sys.exit({PARTNER_FAILED})
+        """)
+    assert code == 1
+    assert sup.failure == "process 'fluid' was killed by signal 9", log
+
+
 # -- the real coordinator with the toy participants ----------------------------------------
 
 def run_coordinator(tmp_path, patch="", env=None):

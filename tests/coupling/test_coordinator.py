@@ -117,7 +117,10 @@ def test_hanging_participant_hits_the_step_timeout(run_toys):
         d.setdefault("transport", {})["step_timeout"] = 2.0
     r = run_toys(env={"TOY_FAULT": "hang:3", "TOY_FAULT_PROC": "fluid"}, edit=edit)
     assert r.code != 0 and r.seconds < 15.0
-    assert "did not answer" in r.log and "'fluid'" in r.log
+    # the hung fluid is blamed, not the coordinator that gave up on it
+    assert r.failure.startswith("process 'fluid' did not answer 'phase' fluid_"), r.log
+    assert "of step 3 within the 2 s limit (transport.step_timeout; waited 2." in r.failure
+    assert r.failure.endswith("it is still running (hung): stopped"), r.log
 
 
 def test_solver_exception_is_reported_with_its_message(run_toys):

@@ -100,6 +100,32 @@ def test_ctrl_c_stops_everything_cleanly(tmp_path):
         assert f["monitors/tip_uy"].shape[0] > 0
 
 
+def test_sigterm_stops_everything_like_ctrl_c(tmp_path):
+    """SIGTERM killed launch.py alone (rc 143, nothing said); the coordinator then failed
+    writing to the closed pipe, and summary.json said BrokenPipeError."""
+    proc, lines, reader, pid = start_long_run(tmp_path)
+    try:
+        wait_stepping(lines, proc)
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=15)
+    finally:
+        _kill_run(proc, pid)
+    reader.join(timeout=5)
+    log = "".join(lines)
+    assert code == 143, log
+    assert "interrupted by SIGTERM: stopping all processes" in log, log
+    assert "run failed: stopped by SIGTERM" in log, log
+    time.sleep(0.5)
+    try:
+        os.kill(pid, 0)
+        alive = True
+    except ProcessLookupError:
+        alive = False
+    assert not alive, "the structure process outlived launch.py"
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "interrupted" and s["reason"] == "stopped by a signal (SIGTERM)", s
+
+
 def test_killed_solver_stops_launch_within_10_s(tmp_path):
     proc, lines, reader, pid = start_long_run(tmp_path)
     try:
