@@ -15,7 +15,7 @@ import tomllib
 from dataclasses import dataclass, field
 
 from fluid_solver.params import FluidParams
-from structure_solver.params import StructureParams
+from structure_solver.params import StructureParams, check_dof_in_plane
 
 from .schema import ConfigError, build, check_tree, describe, to_dict
 
@@ -105,6 +105,11 @@ class MonitorParams:
         if self.kind.startswith("node_") and self.node not in {n.id for n in scene.structure.nodes}:
             raise ValueError(f"node: monitor {self.name!r} names node {self.node}, "
                              f"which does not exist")
+        if self.kind.startswith("node_"):
+            try:                        # the loads' rule: a fixed out-of-plane DOF records 0
+                check_dof_in_plane(self.dof, scene.dimension)
+            except ValueError as e:
+                raise ValueError(f"dof: monitor {self.name!r}: {e}") from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -194,8 +199,10 @@ class Scene:
 
     def _preflight(self):
         """The solvers' own input checks (particles, walls, dt limits, frame model, member
-        particles), run here so that bad input stops the run before any process starts."""
+        particles, the beam solver's ``check_input``), run here so that bad input stops the
+        run before any process starts."""
         from fluid_solver.solver import preflight as fluid_preflight
+        from structure_solver.interface import solver_class
         from structure_solver.member_particles import generate_member_particles
         from structure_solver.model import build_frame_model
 
@@ -206,7 +213,33 @@ class Scene:
             model = build_frame_model(self.structure, s.dimension)
             if self.fluid is not None:
                 wet = [m.id for m in self.structure.members if m.particles]
-                generate_member_particles(model, self.fluid.dx, members=wet)
+                particles = generate_member_particles(model, self.fluid.dx, members=wet)
+                if self.fluid.tank is not None:
+                    self._check_particles_inside_tank(particles)
+            try:
+                cls = solver_class(self.structure.solver)
+            except ValueError as e:
+                raise ValueError(f"structure.{e}") from None
+            cls.check_input(params=self.structure, dimension=s.dimension, gravity=s.gravity,
+                            dt=self.structure.dt or s.dt)
+
+    def _check_particles_inside_tank(self, particles):
+        """The section, not only the axis, must lie inside the tank: a member on a wall or
+        the floor made solid particles outside it (x = 1.005 for a tank up to x = 1)."""
+        import numpy as np
+
+        lo, hi = self.fluid.tank.lower, self.fluid.tank.upper
+        x = particles.x0[:, :len(lo)]
+        out = np.flatnonzero(((x < np.asarray(lo) - 1e-12) | (x > np.asarray(hi) + 1e-12))
+                             .any(axis=1))
+        if out.size:
+            mid = int(particles.member[out[0]])
+            k = [m.id for m in self.structure.members].index(mid)
+            raise ValueError(
+                f"structure.members[{k}].nodes: member {mid} carries solid particles outside "
+                f"the fluid tank [{list(lo)}, {list(hi)}] (e.g. at "
+                f"{[round(float(c), 6) for c in x[out[0]]]}): its section reaches past a wall; "
+                f"move it inside or set particles = false")
 
     def _check_members_inside_tank(self):
         """A member that carries solid particles must lie inside the fluid tank."""

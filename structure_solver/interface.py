@@ -21,6 +21,10 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
   chord, used by the member particles' volume renormalisation (eq 39).
 * ``element_frames()`` : ``(n_elem, 3, 3)`` current element triads, rows = local x, y, z.
 * ``reset()`` : back to the initial state.
+* ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
+  input checks, run by the scene loader before any process starts; raises
+  ``ValueError("structure.<key>: ...")``.  It must be cheap (no time stepping, no long
+  compilation).  The default checks nothing beyond the frame model the loader builds.
 """
 from __future__ import annotations
 
@@ -57,6 +61,10 @@ class BeamSolver(abc.ABC):
         self.dimension = dimension
         self.gravity = np.asarray(gravity, dtype=float)
         self.dt = dt
+
+    @classmethod
+    def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
+        """Reject input this solver cannot run (see the module docstring); default: none."""
 
     nodes: np.ndarray
     elements: np.ndarray

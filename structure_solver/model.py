@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import DOFS, LoadParams, StructureParams, check_member_references
+from .params import (DOFS, LoadParams, StructureParams, check_dof_in_plane,
+                     check_member_references)
 from .sections import section_properties
 
 _OUT_OF_PLANE = (2, 3, 4)        # uz, rx, ry in a 2D plane frame
@@ -160,10 +161,10 @@ def _local_y(k: int, member, ex: np.ndarray, dimension: int) -> np.ndarray:
             v = np.array([0.0, 1.0, 0.0])
     nv = np.linalg.norm(v)
     if nv == 0.0 or np.linalg.norm(np.cross(ex, v)) < _PARALLEL_TOL * nv:
-        what = f"{tuple(v)}" if given else "the default"
+        what = f"{tuple(v.tolist())}" if given else "the default"
         raise ValueError(f"structure.members[{k}].orientation: member {member.id}: {what} is "
-                         f"parallel to the member axis {tuple(np.round(ex, 6))}; give a vector "
-                         f"in the local x-y plane not along the member")
+                         f"parallel to the member axis {tuple(np.round(ex, 6).tolist())}; give "
+                         f"a vector in the local x-y plane not along the member")
     ez = np.cross(ex, v)
     ez /= np.linalg.norm(ez)
     return np.cross(ez, ex)
@@ -203,7 +204,7 @@ def build_frame_model(params: StructureParams, dimension: int) -> FrameModel:
         if length <= 1e-12 * scale:
             raise ValueError(f"structure.members[{k}].nodes: member {mem.id} has zero length "
                              f"(nodes {mem.nodes[0]} and {mem.nodes[1]} coincide at "
-                             f"{tuple(xa[:dimension])})")
+                             f"{tuple(xa[:dimension].tolist())})")
         ex = (xb - xa) / length
         ey = _local_y(k, mem, ex, dimension)
         n_el = 2 * mem.subsets
@@ -256,9 +257,10 @@ def build_frame_model(params: StructureParams, dimension: int) -> FrameModel:
     for k, load in enumerate(params.loads):
         if load.node not in row_of:
             raise ValueError(f"structure.loads[{k}].node: node {load.node} does not exist")
-        if dimension == 2 and DOFS.index(load.dof) in _OUT_OF_PLANE:
-            raise ValueError(f"structure.loads[{k}].dof: {load.dof!r} is out of plane in a 2D "
-                             f"scene; use ux, uy or rz")
+        try:
+            check_dof_in_plane(load.dof, dimension)
+        except ValueError as e:
+            raise ValueError(f"structure.loads[{k}].dof: {e}") from None
         time_factor(load, 0.0)
         load_rows.append(row_of[load.node])
 

@@ -15,6 +15,12 @@ from dataclasses import dataclass, field
 
 Vec = tuple[float, ...]
 DOFS = ("ux", "uy", "uz", "rx", "ry", "rz")
+#: most subsets per member and elements (2 per subset) per frame.  asi_gauss holds about
+#: 12 kB per element (measured peak RSS: 10 000 elements 0.3 GB, 50 000 elements 0.8 GB and
+#: 4 s for the first 3D step); 1 000 000 subsets grew the structure process past 15 GB with
+#: no output.  10 000 elements per member also keep its mechanism check valid up to L/h 1200.
+MAX_MEMBER_SUBSETS = 5000
+MAX_ELEMENTS = 50_000
 
 
 def _m(doc, **kw):
@@ -70,7 +76,9 @@ class MemberParams:
     section: str = field(metadata=_m("section name"))
     material: str = field(metadata=_m("material name"))
     subsets: int = field(default=1, metadata=_m(
-        "ASI-Gauss subsets (2 elements each) along the member", ge=1))
+        f"ASI-Gauss subsets (2 elements each) along the member; at most {MAX_ELEMENTS} "
+        f"elements in the whole frame (about 12 kB of solver memory each)",
+        ge=1, le=MAX_MEMBER_SUBSETS))
     orientation: Vec | None = field(default=None, metadata=_m(
         "3D: a vector in the local x-y plane (default: global z, or global y for vertical members)"))
     particles: bool = field(default=True, metadata=_m(
@@ -107,6 +115,11 @@ class LoadParams:
         if self.time_function == "table":
             if not self.times or not self.values or len(self.times) != len(self.values):
                 raise ValueError("times: table needs equal-length times and values")
+            # np.interp needs increasing times; it gives a wrong g(t), not an error, otherwise
+            for k in range(1, len(self.times)):
+                if not self.times[k] > self.times[k - 1]:
+                    raise ValueError(f"times: must be strictly increasing; times[{k}] = "
+                                     f"{self.times[k]} follows {self.times[k - 1]}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -150,7 +163,9 @@ class StructureParams:
         "co-rotational large-rotation kinematics"))
     plasticity: bool = field(default=False, metadata=_m("plastic hinges (needs yield_stress)"))
     fracture: bool = field(default=False, metadata=_m("member fracture (needs fracture_strain)"))
-    contact: bool = field(default=False, metadata=_m("particle-based member contact"))
+    contact: bool = field(default=False, metadata=_m(
+        "particle-based member contact: implemented by neither 'asi_gauss' nor 'opensees' "
+        "(true is rejected); for a solver that implements it"))
     damping: DampingParams | None = field(default=None, metadata=_m("Rayleigh damping"))
     materials: tuple[MaterialParams, ...] = field(metadata=_m("[[structure.materials]]"))
     sections: tuple[SectionParams, ...] = field(metadata=_m("[[structure.sections]]"))
@@ -167,6 +182,18 @@ class StructureParams:
             dup = sorted({i for i in node_ids if node_ids.count(i) > 1})
             raise ValueError(f"nodes: duplicate node ids {dup}")
         nodes = set(node_ids)
+        for group, items in (("materials", self.materials), ("sections", self.sections)):
+            first = {}
+            for k, item in enumerate(items):
+                if item.name in first:
+                    raise ValueError(f"{group}[{k}].name: {item.name!r} is already defined by "
+                                     f"{group}[{first[item.name]}]; names must be unique")
+                first[item.name] = k
+        n_elements = 2 * sum(m.subsets for m in self.members)
+        if n_elements > MAX_ELEMENTS:
+            raise ValueError(f"members: the frame has {n_elements} elements (2 per subset); "
+                             f"at most {MAX_ELEMENTS} are allowed (about 12 kB of solver memory "
+                             f"each); use fewer subsets")
         for k, mem in enumerate(self.members):
             check_member_references(self, k, mem)
             if mem.nodes[0] == mem.nodes[1]:
@@ -187,6 +214,12 @@ class StructureParams:
             raise ValueError("plasticity: every material needs yield_stress when plasticity = true")
         if self.fracture and any(m.fracture_strain is None for m in self.materials):
             raise ValueError("fracture: every material needs fracture_strain when fracture = true")
+
+
+def check_dof_in_plane(dof: str, dimension: int) -> None:
+    """A 2D plane frame fixes uz, rx, ry: a load or monitor there acts on or records nothing."""
+    if dimension == 2 and dof not in ("ux", "uy", "rz"):
+        raise ValueError(f"{dof!r} is out of plane in a 2D scene; use ux, uy or rz")
 
 
 def check_member_references(params: StructureParams, k: int, mem: MemberParams) -> None:

@@ -3,13 +3,22 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..params import DOFS
 
-#: eigenvalue (Jacobi-scaled stiffness) below which a DOF combination counts as free
-_MECHANISM_TOL = 1e-10
-#: largest free-DOF count for the dense mechanism check that names the free DOFs
+#: eigenvalue of the Jacobi-scaled elastic stiffness (unit diagonal) below which a DOF
+#: combination counts as free.  Measured (2D/3D cantilevers, pinned columns, portals, up to
+#: 20 000 elements per member): a mechanism's eigenvalues are rounding, |lambda| <= 1e-16; a
+#: supported frame's smallest is ~1.6 / (N L/h)^2 for N elements per member of slenderness
+#: L/h (shear-dominated diagonal), e.g. 6.7e-10 for 1000 elements at L/h = 49, 6.4e-14 for
+#: 5000 elements at L/h = 1000.  1e-14 leaves 100x over rounding and admits N L/h < 1.2e7.
+_MECHANISM_TOL = 1e-14
+#: largest free-DOF count for the dense check; above, the smallest modes by sparse shift-invert
 _DENSE_CHECK = 800
+#: smallest modes sought by the sparse check (a free 3D body has 6)
+_SPARSE_MODES = 6
 
 
 def section_stiffness(m) -> np.ndarray:
@@ -93,28 +102,29 @@ def check_model(solver) -> None:
         rows = sorted({int(g) // 6 for g in lonely})
         raise ValueError(f"structure.nodes: node(s) {[int(m.node_ids[r]) for r in rows if r < len(m.node_ids)]} "
                          f"are connected to no member and not fully supported")
-    # linear elastic stiffness at the reference configuration
+    # linear elastic stiffness at the reference configuration, Jacobi-scaled to unit diagonal
     Ke = np.einsum("eki,ekl,elj->eij", solver._B0, _local_stiffness(solver), solver._B0)
     K = asm.matrix(asm.assemble(Ke))
-    if asm.n_free <= _DENSE_CHECK:
-        Kd = K.toarray()
-        scale = 1.0 / np.sqrt(np.abs(np.diag(Kd)))
-        w, V = sla.eigh(Kd * scale[:, None] * scale[None, :])
-        null = np.flatnonzero(w < _MECHANISM_TOL * max(w.max(), 1e-300))
-        if null.size:
-            vec = np.abs(V[:, null]).max(axis=1)
-            names = _dof_names(solver, asm.free[vec > 0.3 * vec.max()])
-            raise ValueError(f"structure.supports: the frame is a mechanism ({null.size} free "
-                             f"motion(s)); unrestrained DOFs involved: {', '.join(names[:12])}"
-                             f"{' ...' if len(names) > 12 else ''}; add supports")
-    else:                                          # large frames: a singular factorisation
-        import scipy.sparse.linalg as spla
-        try:
-            spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A")
-        except RuntimeError:
-            raise ValueError("structure.supports: the frame is a mechanism (its elastic "
-                             "stiffness is singular); add supports or connect the loose "
-                             "members") from None
+    D = sp.diags(1.0 / np.sqrt(np.abs(K.diagonal())))
+    S = (D @ K @ D).tocsc()
+    dense = asm.n_free <= _DENSE_CHECK
+    if dense:
+        w, V = sla.eigh(S.toarray())
+    else:
+        # (a splu of K does not fail when K is singular only to rounding: a pinned column of
+        # 280 elements passed.)  The shift -tol keeps S - sigma I definite and the modes near
+        # the tolerance apart: 0.1-0.7 s for 120 000 free DOFs, where sigma = -1e-6 took 350 s.
+        w, V = spla.eigsh(S, k=_SPARSE_MODES, sigma=-_MECHANISM_TOL, which="LM")
+    null = np.flatnonzero(w < _MECHANISM_TOL)
+    if null.size:
+        vec = np.abs(V[:, null]).max(axis=1)
+        involved = asm.free[vec > 0.3 * vec.max()]
+        names = _dof_names(solver, involved[:12])
+        count = null.size if dense or null.size < w.size else f"at least {null.size}"
+        raise ValueError(f"structure.supports: the frame is a mechanism ({count} free "
+                         f"motion(s)); unrestrained DOFs involved: {', '.join(names)}"
+                         f"{' ...' if involved.size > 12 else ''}; add supports or connect "
+                         f"the loose members")
 
 
 def _local_stiffness(solver) -> np.ndarray:

@@ -76,6 +76,9 @@ class AsiGaussSolver(BeamSolver):
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         super().__init__(params=params, dimension=dimension, gravity=gravity, dt=dt)
         p = params
+        if p.contact:
+            raise ValueError("structure.contact: particle-based member contact is not "
+                             "implemented by the 'asi_gauss' solver; set contact = false")
         m = build_frame_model(p, dimension)
         self.model = m
         self.nodes, self.elements, self.element_member = m.nodes, m.elements, m.element_member
@@ -127,6 +130,13 @@ class AsiGaussSolver(BeamSolver):
                          eps_p=np.zeros((ne, 6)), dlam=np.zeros(ne), eps_gen=np.zeros((ne, 6)),
                          dl=np.zeros((ne, 7)), frames=np.zeros((ne, 3, 3)))
         self.reset()
+
+    @classmethod
+    def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
+        """All construction checks (model, damping, mechanisms) by constructing the solver:
+        0.2 s for the example scenes, 1 s for 10 000 elements; on a cold numba cache 3 s
+        more, compiling only the construction kernels, which the run then loads from cache."""
+        cls(params=params, dimension=dimension, gravity=gravity, dt=dt)
 
     # ---------------------------------------------------------------- element evaluation
     def _evaluate(self, st: FrameState, *, v=None, want_K=False, cK=1.0, cD=0.0, mode=None):

@@ -78,13 +78,7 @@ class OpenSeesSolver(BeamSolver):
 
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         super().__init__(params=params, dimension=dimension, gravity=gravity, dt=dt)
-        for key, on in (("fracture", params.fracture), ("contact", params.contact)):
-            if on:
-                raise ValueError(f"structure.{key}: not supported by the opensees solver; set "
-                                 f"{key} = false or use solver = 'asi_gauss'")
-        if params.mass != "lumped":
-            raise ValueError(f"structure.mass: the opensees solver supports 'lumped' only "
-                             f"(forceBeamColumn ignores -cMass), got {params.mass!r}")
+        self.check_input(params=params, dimension=dimension, gravity=gravity, dt=dt)
         self.model = build_frame_model(params, dimension)
         m = self.model
         self.nodes, self.elements, self.element_member = m.nodes, m.elements, m.element_member
@@ -101,6 +95,20 @@ class OpenSeesSolver(BeamSolver):
         os.close(fd)
         weakref.finalize(self, _remove, self._log)
         self.reset()
+
+    @classmethod
+    def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
+        """The options this solver does not implement (without building the OpenSees model,
+        which would replace the process's one)."""
+        if params.fracture:
+            raise ValueError("structure.fracture: not supported by the opensees solver; set "
+                             "fracture = false or use solver = 'asi_gauss'")
+        if params.contact:
+            raise ValueError("structure.contact: particle-based member contact is not "
+                             "implemented by the 'opensees' solver; set contact = false")
+        if params.mass != "lumped":
+            raise ValueError(f"structure.mass: the opensees solver supports 'lumped' only "
+                             f"(forceBeamColumn ignores -cMass), got {params.mass!r}")
 
     # ------------------------------------------------------------------ model building
     def _call(self, what: str, fn, *args):
