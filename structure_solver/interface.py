@@ -24,7 +24,9 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
 * ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
   input checks, run by the scene loader before any process starts; raises
   ``ValueError("structure.<key>: ...")``.  It must be cheap (no time stepping, no long
-  compilation).  The default checks nothing beyond the frame model the loader builds.
+  compilation).  The default runs the checks shared by all solvers: the frame model builds,
+  and has no node on no member and no mechanism (``stability.check_mechanism``); a solver
+  that overrides it calls it too (``super().check_input(...)``) or runs those checks itself.
 """
 from __future__ import annotations
 
@@ -33,6 +35,9 @@ import importlib
 from dataclasses import dataclass
 
 import numpy as np
+
+from .model import build_frame_model
+from .stability import check_mechanism
 
 
 class StructureDivergence(RuntimeError):
@@ -64,7 +69,9 @@ class BeamSolver(abc.ABC):
 
     @classmethod
     def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
-        """Reject input this solver cannot run (see the module docstring); default: none."""
+        """Reject input this solver cannot run (see the module docstring); default: the
+        shared model checks, since a mechanism is a property of the frame, not of a solver."""
+        check_mechanism(build_frame_model(params, dimension))
 
     nodes: np.ndarray
     elements: np.ndarray

@@ -11,7 +11,8 @@ assembly.py        fixed CSR pattern over the free DOFs, numba scatter
 integrator.py      HHT-alpha coefficients and Newmark kinematics (eqs 16-23)
 algorithm.py       Newton-Raphson with residual history, linear solves
 analysis.py        natural frequencies, load-controlled static path with event location
-checks.py          per-element constants, Rayleigh coefficients, input and mechanism checks
+checks.py          per-element constants, Rayleigh coefficients, input checks (mechanisms:
+                   ../stability.py, on this solver's own stiffness)
 solver.py          ``AsiGaussSolver(BeamSolver)``
 examples.py        small frames (cantilever, portal) as ``StructureParams``
 =================  ==========================================================================

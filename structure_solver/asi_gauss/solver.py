@@ -135,7 +135,9 @@ class AsiGaussSolver(BeamSolver):
     def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
         """All construction checks (model, damping, mechanisms) by constructing the solver:
         0.2 s for the example scenes, 1 s for 10 000 elements; on a cold numba cache 3 s
-        more, compiling only the construction kernels, which the run then loads from cache."""
+        more, compiling only the construction kernels, which the run then loads from cache.
+        Not the base class's check: check_model runs the same mechanism test
+        (stability.check_mechanism) on this solver's own stiffness, once."""
         cls(params=params, dimension=dimension, gravity=gravity, dt=dt)
 
     # ---------------------------------------------------------------- element evaluation

@@ -98,8 +98,9 @@ class OpenSeesSolver(BeamSolver):
 
     @classmethod
     def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
-        """The options this solver does not implement (without building the OpenSees model,
-        which would replace the process's one)."""
+        """The options this solver does not implement, then the shared model checks
+        (mechanisms: OpenSees would run a pinned column 'ok' and let it topple), without
+        building the OpenSees model, which would replace the process's one."""
         if params.fracture:
             raise ValueError("structure.fracture: not supported by the opensees solver; set "
                              "fracture = false or use solver = 'asi_gauss'")
@@ -109,6 +110,7 @@ class OpenSeesSolver(BeamSolver):
         if params.mass != "lumped":
             raise ValueError(f"structure.mass: the opensees solver supports 'lumped' only "
                              f"(forceBeamColumn ignores -cMass), got {params.mass!r}")
+        super().check_input(params=params, dimension=dimension, gravity=gravity, dt=dt)
 
     # ------------------------------------------------------------------ model building
     def _call(self, what: str, fn, *args):

@@ -1,9 +1,11 @@
-"""ASI-Gauss input checks: the mechanism check on large models (sparse shift-invert, above
-``_DENSE_CHECK`` free DOFs), unsupported options, and the ``check_input`` hook."""
+"""ASI-Gauss input checks: the shared mechanism check (``structure_solver.stability``) on
+ASI-Gauss's own stiffness for large models (sparse shift-invert, above ``_DENSE_CHECK`` free
+DOFs), unsupported options, and the ``check_input`` hook."""
 from dataclasses import replace
 
 import pytest
 
+from structure_solver import stability
 from structure_solver.asi_gauss import checks
 from structure_solver.asi_gauss.examples import cantilever, portal
 from structure_solver.asi_gauss.solver import AsiGaussSolver
@@ -43,7 +45,7 @@ def test_large_mechanism_is_found_and_its_dofs_named(dim, fixes, expect):
 ])
 def test_fine_supported_frame_is_not_a_mechanism(dim, p):
     s = _solver(p, dim)
-    assert s._asm.n_free > checks._DENSE_CHECK
+    assert s._asm.n_free > stability._DENSE_CHECK
 
 
 @pytest.mark.parametrize("dim, fixes, count", [
@@ -52,7 +54,7 @@ def test_fine_supported_frame_is_not_a_mechanism(dim, p):
 ])
 def test_sparse_path_agrees_with_the_dense_one(monkeypatch, dim, fixes, count):
     p = _supports(cantilever(dimension=dim, subsets=3), *fixes)
-    monkeypatch.setattr(checks, "_DENSE_CHECK", 0)
+    monkeypatch.setattr(stability, "_DENSE_CHECK", 0)
     with pytest.raises(ValueError, match=rf"mechanism \({count} free motion"):
         _solver(p, dim)
 
@@ -68,3 +70,12 @@ def test_check_input_runs_the_construction_checks():
     with pytest.raises(ValueError, match="mechanism"):
         AsiGaussSolver.check_input(params=p, dimension=2, gravity=(0.0, -9.81), dt=1e-3)
     AsiGaussSolver.check_input(params=cantilever(), dimension=2, gravity=(0.0, -9.81), dt=1e-3)
+
+
+def test_check_input_runs_the_eigen_test_once_on_its_own_stiffness(monkeypatch):
+    # the base check_input (frame_stiffness) is not run on top of the construction checks
+    calls = []
+    monkeypatch.setattr(checks, "check_mechanism", lambda m, K: calls.append(K.shape))
+    monkeypatch.setattr(stability, "frame_stiffness", lambda m: pytest.fail("second check"))
+    AsiGaussSolver.check_input(params=cantilever(), dimension=2, gravity=(0.0, -9.81), dt=1e-3)
+    assert calls == [(6, 6)]

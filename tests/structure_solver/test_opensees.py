@@ -8,6 +8,9 @@ process's OpenSees model, so tests run one after another, never interleaved.
 from __future__ import annotations
 
 import sys
+import tomllib
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -294,6 +297,35 @@ def test_unsupported_options_name_the_key(solver_module):
         make(solver_module, cantilever(2, dict(fracture_strain=0.1), fracture=True), 2, 5e-4)
     with pytest.raises(ValueError, match="structure.mass"):
         make(solver_module, cantilever(2, mass="consistent"), 2, 5e-4)
+
+
+def test_check_input_rejects_mechanisms_and_unused_nodes(solver_module):
+    """The shared model checks (``structure_solver.stability``): OpenSees itself runs a pinned
+    column 'ok' and lets it topple, and reports a node on no member as a divergence."""
+    cls, p = solver_module.OpenSeesSolver, cantilever(2)
+    args = dict(dimension=2, gravity=(0.0, -9.81), dt=5e-4)
+    pinned = replace(p, supports=(SupportParams(node=1, fix=("ux", "uy")),))
+    with pytest.raises(ValueError, match=r"structure.supports: the frame is a mechanism "
+                                         r"\(1 free motion\(s\)\).*node 2 uy"):
+        cls.check_input(params=pinned, **args)
+    spare = replace(p, nodes=p.nodes + (NodeParams(id=3, x=(1.0, 1.0)),))
+    with pytest.raises(ValueError, match=r"structure.nodes: node\(s\) \[3\] are connected to "
+                                         r"no member"):
+        cls.check_input(params=spare, **args)
+    cls.check_input(params=p, **args)
+
+
+def test_scene_loader_rejects_the_pinned_column(solver_module):
+    from coupling.config import parse_scene
+    from coupling.schema import ConfigError
+    path = Path(__file__).resolve().parents[2] / "configs/cantilever_free_vibration_air.toml"
+    with open(path, "rb") as f:
+        d = tomllib.load(f)
+    d["structure"]["solver"] = "opensees"
+    d["structure"]["supports"][0]["fix"] = ["ux", "uy"]
+    with pytest.raises(ConfigError, match=r"structure.supports: the frame is a mechanism "
+                                          r".*node 2 ux"):
+        parse_scene(d)
 
 
 def test_registry_resolves_opensees(solver_module):
