@@ -79,6 +79,16 @@ def wait_stepping(lines, proc, timeout=240):
     raise AssertionError("the run did not start stepping:\n" + "".join(lines))
 
 
+def assert_gone(pid):
+    """The structure process (pid) did not outlive launch.py."""
+    time.sleep(0.5)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return
+    raise AssertionError("the structure process outlived launch.py")
+
+
 def test_ctrl_c_stops_everything_cleanly(tmp_path):
     proc, lines, reader, pid = start_long_run(tmp_path)
     try:
@@ -89,13 +99,7 @@ def test_ctrl_c_stops_everything_cleanly(tmp_path):
         _kill_run(proc, pid)
     reader.join(timeout=5)
     assert code == 130, "".join(lines)
-    time.sleep(0.5)
-    try:
-        os.kill(pid, 0)
-        alive = True
-    except ProcessLookupError:
-        alive = False
-    assert not alive, "the structure process outlived launch.py"
+    assert_gone(pid)
     with h5py.File(tmp_path / "results.h5", "r") as f:
         assert f["monitors/tip_uy"].shape[0] > 0
 
@@ -115,13 +119,7 @@ def test_sigterm_stops_everything_like_ctrl_c(tmp_path):
     assert code == 143, log
     assert "interrupted by SIGTERM: stopping all processes" in log, log
     assert "run failed: stopped by SIGTERM" in log, log
-    time.sleep(0.5)
-    try:
-        os.kill(pid, 0)
-        alive = True
-    except ProcessLookupError:
-        alive = False
-    assert not alive, "the structure process outlived launch.py"
+    assert_gone(pid)
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["reason"] == "stopped by a signal (SIGTERM)", s
 
