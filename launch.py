@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
         return 2
+    for text in scene.warnings():
+        print(f"warning: {text}", file=sys.stderr)
     out = args.out or os.path.join("runs", scene.scene.name)
     os.makedirs(out, exist_ok=True)
     run_id = f"{scene.scene.name}-{uuid.uuid4().hex[:8]}"

@@ -190,6 +190,15 @@ class Scene:
         # dt 2.9 ms); the slack keeps an end_time that is a multiple of dt from a step more
         return max(math.ceil(self.scene.end_time / self.scene.dt - 1e-9), 1)
 
+    def warnings(self) -> list[str]:
+        """Valid but likely unintended choices, printed by launch.py before the run."""
+        out = []
+        if self.fluid is not None and self.structure is not None and not any(
+                m.particles for m in self.structure.members):
+            out.append("no member carries solid particles (structure.members[*].particles): "
+                       "the fluid and the structure run side by side, uncoupled")
+        return out
+
     def check(self, scene):
         if not self.participants:
             raise ValueError("fluid: the scene declares neither [fluid] nor [structure]")

@@ -278,3 +278,11 @@ def test_node_monitor_out_of_plane_in_2d(dof):
     bad(d, "output.monitors[0].dof: monitor 'tip_ux'", f"'{dof}' is out of plane in a 2D scene")
     d["output"]["monitors"][0]["dof"] = "rz"
     parse_scene(d)
+
+
+def test_a_coupled_scene_without_member_particles_is_warned_about():
+    d = scene(QUICK)
+    assert parse_scene(d).warnings() == []
+    for m in d["structure"]["members"]:
+        m["particles"] = False
+    assert "uncoupled" in parse_scene(d).warnings()[0]
