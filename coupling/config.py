@@ -197,6 +197,19 @@ class Scene:
                 m.particles for m in self.structure.members):
             out.append("no member carries solid particles (structure.members[*].particles): "
                        "the fluid and the structure run side by side, uncoupled")
+        if self.fluid is not None and self.structure is not None and self.dimension == 2:
+            # 2D: the fluid's loads are per metre of depth (local z), so the section must be too
+            wet = {m.section for m in self.structure.members if m.particles}
+            for k, sec in enumerate(self.structure.sections):
+                deep = sec.depth if sec.shape == "rectangle" else \
+                    sec.width if sec.shape == "square" else None
+                if sec.name in wet and sec.shape != "general" and not (
+                        deep is not None and abs(deep - 1.0) <= 1e-9):
+                    size = f"{deep:g} m deep" if deep is not None else f"a {sec.shape}"
+                    out.append(f"structure.sections[{k}]: section {sec.name!r} is {size}; in a "
+                               f"2D scene the fluid's loads are per metre of depth, so a "
+                               f"member section 1 m deep (a rectangle with depth = 1) matches "
+                               f"them")
         return out
 
     def check(self, scene):

@@ -286,3 +286,11 @@ def test_a_coupled_scene_without_member_particles_is_warned_about():
     for m in d["structure"]["members"]:
         m["particles"] = False
     assert "uncoupled" in parse_scene(d).warnings()[0]
+
+
+def test_a_2d_coupled_section_not_1_m_deep_is_warned_about():
+    d = scene(QUICK)
+    d["structure"]["sections"][0].update(shape="square", width=0.02)
+    d["structure"]["sections"][0].pop("depth", None)
+    (text,) = parse_scene(d).warnings()
+    assert text.startswith("structure.sections[0]: section 'plate' is 0.02 m deep"), text
