@@ -82,7 +82,8 @@ def frame_stiffness(model) -> sp.csr_matrix:
     return K[free][:, free]
 
 
-def _dof_names(model, dofs) -> list[str]:
+def dof_names(model, dofs) -> list[str]:
+    """'node 3 uy' (or 'member 2 interior node 4 rz') of each global DOF number."""
     ids = model.node_ids
     out = []
     for g in dofs:
@@ -123,7 +124,7 @@ def check_mechanism(model, K=None) -> None:
     if null.size:
         vec = np.abs(V[:, null]).max(axis=1)
         involved = free[vec > 0.3 * vec.max()]
-        names = _dof_names(model, involved[:12])
+        names = dof_names(model, involved[:12])
         count = null.size if dense or null.size < w.size else f"at least {null.size}"
         raise ValueError(f"structure.supports: the frame is a mechanism ({count} free "
                          f"motion(s)); unrestrained DOFs involved: {', '.join(names)}"

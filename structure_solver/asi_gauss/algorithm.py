@@ -49,20 +49,24 @@ def solve_linear(K: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
 
 
 def newton(*, evaluate: Callable, correct: Callable, tolerance: float, max_iterations: int,
-           what: str) -> NewtonResult:
+           what: str, where: Callable[[int], str] | None = None) -> NewtonResult:
     """Iterate ``evaluate(want_K, it) -> (residual, reference_norm, K_thunk, increment_norm)``
-    and ``correct(dx)`` until converged; raise ``StructureDivergence`` otherwise.  The first
+    and ``correct(dx)`` until converged; raise ``StructureDivergence`` otherwise, naming with
+    ``where(i)`` the DOF i of the largest entry of the last finite residual.  The first
     evaluation assembles the tangent with the residual; later ones check the residual first
     and assemble the tangent (a second element pass) only when another correction is due."""
     with np.errstate(over="ignore", invalid="ignore"):
-        return _iterate(evaluate, correct, tolerance, max_iterations, what)
+        return _iterate(evaluate, correct, tolerance, max_iterations, what, where)
 
 
-def _iterate(evaluate, correct, tolerance, max_iterations, what) -> NewtonResult:
+def _iterate(evaluate, correct, tolerance, max_iterations, what, where) -> NewtonResult:
     history = []
     last_dx = np.inf
+    worst = None            # DOF of the largest entry of the last finite residual
     for it in range(max_iterations + 1):
         r, ref, K, inc = evaluate(it == 0, it)
+        if len(r) and np.all(np.isfinite(r)):
+            worst = int(np.argmax(np.abs(r)))
         norm = float(np.linalg.norm(r))
         rel = 0.0 if norm == 0.0 else norm / max(ref, 1e-300)
         history.append(rel)
@@ -80,7 +84,9 @@ def _iterate(evaluate, correct, tolerance, max_iterations, what) -> NewtonResult
             break
         last_dx = float(np.linalg.norm(dx))
         correct(dx)
+    at = f", largest residual at {where(worst)}" if where is not None and worst is not None \
+        else ""
     raise StructureDivergence(
         f"{what}: Newton did not converge in {max_iterations} iterations (relative residuals "
-        f"{', '.join(f'{h:.3g}' for h in history[-6:])}); reduce dt or the load step, or raise "
-        f"structure.newton_max_iterations", residuals=history)
+        f"{', '.join(f'{h:.3g}' for h in history[-6:])}{at}); reduce dt or the load step, or "
+        f"raise structure.newton_max_iterations", residuals=history)

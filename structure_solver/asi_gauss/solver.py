@@ -16,6 +16,7 @@ import numpy as np
 from ..interface import BeamSolver, StepReport, StructureDivergence
 from ..model import build_frame_model
 from ..params import DOFS
+from ..stability import dof_names
 from .algorithm import newton
 from .assembly import build_assembly, scatter_blocks, scatter_vectors
 from .checks import check_model, damping_coefficients, fully_plastic, section_stiffness
@@ -223,10 +224,12 @@ class AsiGaussSolver(BeamSolver):
                     iterations += res.iterations
                     residual = max(residual, res.residual)
                 break
-            except StructureDivergence:
+            except StructureDivergence as e:
                 n *= 2
                 if n > MAX_SUBSTEPS:
-                    raise
+                    raise StructureDivergence(
+                        f"structure step {s0.t:.6g} -> {t_next:.6g} s failed, split into up to "
+                        f"{MAX_SUBSTEPS} sub-steps; the last: {e}", residuals=e.residuals) from e
         self._state = st
         return StepReport(iterations=iterations, residual=residual)
 
@@ -266,10 +269,15 @@ class AsiGaussSolver(BeamSolver):
         res = newton(evaluate=evaluate, correct=lambda dx: self._correct(st, dx),
                      tolerance=self.params.newton_tolerance,
                      max_iterations=self.params.newton_max_iterations,
-                     what=f"structure step to t = {t_next:.6g}")
+                     what=f"structure step to t = {t_next:.6g}",
+                     where=self._free_dof_name)
         st.v, st.a, st.t, st.F = v1, a1, float(t_next), F1
         self._finish(st, dynamic=True)
         return st, res
+
+    def _free_dof_name(self, i: int) -> str:
+        """'node 3 uy' of free DOF i (the order of the residual)."""
+        return dof_names(self.model, [self._free[i]])[0]
 
     def displacements(self) -> np.ndarray:
         d = self._state.d.reshape(-1, 6).copy()
@@ -383,7 +391,8 @@ class AsiGaussSolver(BeamSolver):
         res = newton(evaluate=evaluate, correct=lambda dx: self._correct(st, dx),
                      tolerance=self.params.newton_tolerance,
                      max_iterations=self.params.newton_max_iterations,
-                     what=f"static increment to load factor {lam:.6g}")
+                     what=f"static increment to load factor {lam:.6g}",
+                     where=self._free_dof_name)
         st.load_factor = lam
         rep = self._finish(st, dynamic=False)
         return st, res, rep

@@ -1,5 +1,7 @@
 """ASI-Gauss dynamics: Timoshenko cantilever frequencies, HHT energy behaviour, Rayleigh
 damping by logarithmic decrement, divergence and commit/revert."""
+import re
+
 import numpy as np
 import pytest
 
@@ -106,6 +108,10 @@ def test_non_converged_step_raises_with_the_residual_history():
         s.step(1.0, np.zeros((s.model.n_nodes, 6)))
     assert len(err.value.residuals) >= 3
     assert "did not converge" in str(err.value)
+    # the DOF of the largest residual is named: a node of the cantilever (its tip carries the
+    # load), with a DOF of the plane frame
+    assert re.search(r"largest residual at (node \d+|member \d+ interior node \d+) "
+                     r"(ux|uy|rz)\)", str(err.value)), str(err.value)
 
 
 def test_commit_revert_reset_reproduce_the_trajectory():
