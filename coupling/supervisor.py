@@ -147,7 +147,7 @@ class Supervisor:
                 self.blame = (who, what)
                 continue
             proc.tail.append(line)
-            if not self.quiet or "ERROR" in line:
+            if not self.quiet or "ERROR" in line or line.startswith("warning:"):
                 self._emit(f"[{proc.name}] {line}")
 
     # -- lifecycle ----------------------------------------------------------------------

@@ -21,6 +21,12 @@ from ..mapping import assemble_nodal_loads
 from ..protocol import Message
 
 
+#: an element axial strain beyond this is reported once: the solvers model large rotations
+#: with a linear elastic (or elastic-plastic hinge) material, i.e. small strains; a tip load
+#: of 8e7 N on the 1 m large-deflection cantilever ran 'ok' at a strain of 4.15
+STRAIN_WARNING = 0.05
+
+
 class StructureAdapter:
     name = "structure"
 
@@ -41,6 +47,7 @@ class StructureAdapter:
         self.n_nodes = self.model.n_nodes
         self.nodal = np.zeros((self.n_nodes, 6))
         self.newton_iterations = 0
+        self._strain_warned = False
         if self.coupled:
             wet = [m.id for m in params.members if m.particles]
             self.particles = generate_member_particles(self.model, scene.fluid.dx, members=wet)
@@ -71,6 +78,20 @@ class StructureAdapter:
             rep = self.solver.step(t0 + (k + 1) * self.dt_s, self.nodal)
             self.solver.commit()
             self.newton_iterations += rep.iterations
+        if not self._strain_warned:
+            self._check_strain(step, t)
+
+    def _check_strain(self, step, t):
+        """Say once if an element leaves the small-strain range (STRAIN_WARNING)."""
+        eps = np.abs(self.solver.element_axial_strain())
+        if eps.size and eps.max() > STRAIN_WARNING:
+            e = int(np.argmax(eps))
+            member = int(self.model.element_member[e])
+            print(f"warning: step {step} (t = {t:.6g} s): element {e} of member {member} "
+                  f"reaches an axial strain of {eps[e]:.3g} (> {STRAIN_WARNING:g}): beyond the "
+                  f"small strains of the material model (large rotations are modelled, large "
+                  f"strains are not); check the loads", flush=True)
+            self._strain_warned = True
 
     def phase(self, name, step, t, monitors):
         if name == "structure_6":
