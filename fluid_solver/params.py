@@ -53,13 +53,17 @@ class WallParams:
 def _check_simple_polyline(points, closed):
     """No two segments of a 2D wall that do not share a vertex may touch or cross: the wall's
     fluid side is one side of every segment, which a crossing wall does not have."""
+    points = list(points)
+    ring = closed or (len(points) > 3 and list(points[0]) == list(points[-1]))
+    if closed and len(points) > 1 and list(points[0]) == list(points[-1]):
+        points = points[:-1]            # a closed ring may repeat its first point
     segs = [(points[k], points[k + 1]) for k in range(len(points) - 1)]
     if closed:
         segs.append((points[-1], points[0]))
     n = len(segs)
     for a in range(n):
         for b in range(a + 2, n):
-            if closed and a == 0 and b == n - 1:       # the closing segment meets the first
+            if ring and a == 0 and b == n - 1:         # the closing segment meets the first
                 continue
             if _segments_meet(*segs[a], *segs[b]):
                 raise ValueError(f"points: segment {a} ({list(segs[a][0])} - {list(segs[a][1])}) "

@@ -483,9 +483,18 @@ def shift_bounds(x, box, faces, floor, reach, normals, bounds):
 
 
 # ----------------------------------------------------------------------------- assembly
+def _ring(points, closed, dim):
+    """The vertices, less a last one that repeats the first where the wall is a ring (a 3D
+    polygon, a closed 2D wall): a zero-length closing edge had a NaN normal."""
+    pts = np.asarray(points, dtype=float)
+    if (dim == 3 or closed) and len(pts) > 1 and np.array_equal(pts[0], pts[-1]):
+        pts = pts[:-1]
+    return pts
+
+
 def _faces_of_wall(points, closed, dim):
     """Faces (vertex arrays) of one [[fluid.walls]] entry: 2D polyline segments, 3D one polygon."""
-    pts = np.asarray(points, dtype=float)
+    pts = _ring(points, closed, dim)
     if dim == 3:
         return [pts]
     segs = [pts[k:k + 2] for k in range(len(pts) - 1)]
@@ -527,6 +536,17 @@ def _face_frame(verts, dim, key):
     return o, n, edges
 
 
+def _inside_polygon(x, pts):
+    """Whether each 2D point of x lies inside the polygon pts (even-odd rule)."""
+    inside = np.zeros(len(x), dtype=bool)
+    for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+        straddle = (a[1] > x[:, 1]) != (b[1] > x[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = a[0] + (b[0] - a[0]) * (x[:, 1] - a[1]) / (b[1] - a[1])
+        inside ^= straddle & (x[:, 0] < xc)
+    return inside
+
+
 class WallSet:
     """The scene's walls: box tank faces and polygon faces; makes ghosts and the safety net."""
 
@@ -556,29 +576,43 @@ class WallSet:
         self._build_faces(params.walls, x_fluid, params.dx)
 
     def check_initial_fluid(self, x_fluid):
-        """The initial fluid a polygon face acts on (within the support, over the face) must
-        lie in front of it, at least the clearance away.  An IERP wall is one-sided: fluid
-        behind it (a wall drawn through a block, a closed polygon inside one, a thin baffle
-        with water on both sides) is mirrored to the wrong side; in a still tank cut by a wall
-        the water reached 1.4 m/s within 20 steps.  ValueError naming fluid.walls[k].points."""
-        for f in range(len(self.face_wall)):
-            n = self.face_normal[f]
-            d = (x_fluid - self.face_origin[f]) @ n           # towards the fluid side
-            near = np.abs(d) < self.radius
-            for e in range(self.n_edges[f]):
-                near &= ((x_fluid - d[:, None] * n - self.edge_q[f, e]) @ self.edge_m[f, e]
-                         >= -self.tol)
-            bad = near & (d < self.clearance)
+        """The initial fluid a wall acts on (within the support, over one of its faces) must
+        lie in front of it, at least the clearance away: in front of one of its faces and
+        behind none, or behind one and in front of another (water before an obstacle thinner
+        than the support).  An IERP wall is one-sided: fluid behind it (a wall drawn through
+        a block, a closed polygon inside one, a thin baffle with water on both sides) is
+        mirrored to the wrong side; in a still tank cut by a wall the water reached 1.4 m/s
+        within 20 steps.  ValueError naming fluid.walls[k].points."""
+        faces = np.asarray(self.face_wall)
+        for w in np.unique(faces):
+            n_x = len(x_fluid)
+            front, close, behind = (np.zeros(n_x, dtype=bool) for _ in range(3))
+            dmin = np.full(n_x, np.inf)       # the nearest signed distance, for the message
+            for f in np.flatnonzero(faces == w):
+                n = self.face_normal[f]
+                d = (x_fluid - self.face_origin[f]) @ n           # towards the fluid side
+                near = np.abs(d) < self.radius
+                for e in range(self.n_edges[f]):
+                    near &= ((x_fluid - d[:, None] * n - self.edge_q[f, e]) @ self.edge_m[f, e]
+                             >= -self.tol)
+                front |= near & (d >= self.clearance)
+                close |= near & (d >= 0.0) & (d < self.clearance)
+                behind |= near & (d < 0.0)
+                dmin = np.where(near & (np.abs(d) < np.abs(dmin)), d, dmin)
+            # in front of one face of this wall and behind another (water before a seawall
+            # thinner than the support, behind its far face) is in front of the wall
+            bad = close | (behind & ~front)
             if bad.any():
+                d = dmin
                 i = int(np.flatnonzero(bad)[np.argmin(d[bad])])
                 where = "behind" if d[i] < 0.0 else "in front of"
                 raise ValueError(
-                    f"fluid.walls[{self.face_wall[f]}].points: the wall cuts the initial fluid: "
+                    f"fluid.walls[{w}].points: the wall cuts the initial fluid: "
                     f"the particle at {x_fluid[i].tolist()} lies {abs(d[i]):.3g} m {where} it (a "
                     f"wall is one-sided: the fluid near it must lie on one side, at least "
                     f"{self.clearance:.3g} m = {CLEARANCE:g} dx in front; move the wall or the "
-                    f"block, and give a plate with water on both sides a thickness, as a closed "
-                    f"polygon)")
+                    f"block (water over a slope: blocks above it, a staircase), and give a "
+                    f"plate with water on both sides a thickness, as a closed polygon)")
 
     def _build_faces(self, walls, x_fluid, dx):
         dim = self.dim
@@ -596,6 +630,19 @@ class WallSet:
                 for q, m in edges:
                     near &= ((x_fluid - d[:, None] * n - q) @ m) >= -self.tol
                 votes += np.sum(np.sign(d[near]))
+            ring = wall.closed or (len(wall.points) > 3 and
+                                   list(wall.points[0]) == list(wall.points[-1]))
+            if dim == 2 and ring and len(x_fluid):
+                # a closed wall bounds a region: the fluid side is outside it (an obstacle) if
+                # most of the fluid lies outside, else inside (a container).  The vote above
+                # saw no fluid near an obstacle in front of the water, and the centroid rule
+                # then turned some of its faces inwards (61 of 400 particles got inside)
+                pts = _ring(wall.points, True, 2)
+                outside = np.count_nonzero(~_inside_polygon(x_fluid, pts)) * 2 >= len(x_fluid)
+                area = 0.5 * np.sum(pts[:, 0] * np.roll(pts[:, 1], -1)
+                                    - np.roll(pts[:, 0], -1) * pts[:, 1])
+                # the segment normals (-t_y, t_x) point into a counter-clockwise ring
+                votes = (-1.0 if area > 0 else 1.0) * (1.0 if outside else -1.0)
             if votes == 0.0:     # no fluid near the wall yet: the side of the fluid's centroid
                 c = x_fluid.mean(axis=0) if len(x_fluid) else None
                 votes = 0.0 if c is None else sum(np.sign((c - o) @ n) for o, n, _ in frames)

@@ -508,6 +508,46 @@ def test_a_wall_on_the_face_of_the_block_or_a_dx_gap_is_accepted():
                 dimension=2, gravity=G, dt=1e-3)
 
 
+def _wide(walls):
+    """The block of _params in a tank 0.4 m wide, with walls."""
+    return _params(tank=TankParams(lower=(0.0, 0.0), upper=(0.4, 0.2)), walls=walls)
+
+
+def _faces_point_away_from(s, centre):
+    return all(np.dot(o - centre, n) > 0 for o, n in zip(s.walls.face_origin,
+                                                         s.walls.face_normal))
+
+
+def test_obstacles_beside_and_in_front_of_the_water_face_out():
+    """A seawall 0.02 m thick (under the 0.03 m support) against the water: the water is
+    behind its far face but in front of its near one (it was refused as cutting the fluid).
+    A closed obstacle on the floor in front of the water, not touching it ('cannot tell the
+    fluid side'), and one written as an open ring repeating its first point."""
+    seawall = ((0.1, 0.0), (0.12, 0.0), (0.12, 0.15), (0.1, 0.15))
+    s = FluidSolver(params=_wide((WallParams(points=seawall, closed=True),)), dimension=2,
+                    gravity=G, dt=1e-3)
+    assert _faces_point_away_from(s, np.array([0.11, 0.075]))
+    block = ((0.2, 0.0), (0.25, 0.0), (0.25, 0.05), (0.2, 0.05))
+    for wall in (WallParams(points=block, closed=True),
+                 WallParams(points=block[::-1], closed=True),       # clockwise
+                 WallParams(points=block + (block[0],), closed=True),
+                 WallParams(points=block + (block[0],))):           # an open ring
+        s = FluidSolver(params=_wide((wall,)), dimension=2, gravity=G, dt=1e-3)
+        assert _faces_point_away_from(s, np.array([0.225, 0.025])), wall
+
+
+def test_a_3d_wall_polygon_repeating_its_first_vertex_is_the_same_wall():
+    """The repeated closing vertex made a zero-length edge with a NaN normal: the wall, drawn
+    through the water, was not refused and the still water reached 11 m/s."""
+    tank = TankParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.1, 0.2))
+    quad = ((0.05, 0.0, 0.0), (0.05, 0.1, 0.0), (0.05, 0.1, 0.15), (0.05, 0.0, 0.15))
+    for pts in (quad, quad + (quad[0],)):
+        p = FluidParams(dx=0.02, tank=tank, walls=(WallParams(points=pts),),
+                        blocks=(BlockParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.1, 0.1)),))
+        with pytest.raises(ValueError, match=r"^fluid\.walls\[0\]\.points: the wall cuts"):
+            FluidSolver(params=p, dimension=3, gravity=(0.0, 0.0, -9.81), dt=1e-3)
+
+
 def test_a_non_convex_3d_wall_polygon_is_rejected():
     dart = ((0.0, 0.0, 0.15), (0.1, 0.0, 0.15), (0.05, 0.02, 0.15), (0.0, 0.1, 0.15))
     p = FluidParams(dx=0.02, tank=TankParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.1, 0.2)),
