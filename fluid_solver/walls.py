@@ -536,6 +536,49 @@ def _face_frame(verts, dim, key):
     return o, n, edges
 
 
+def _orient_by_shared_edges(entries, fluid_centre):
+    """3D: a wall polygon with no fluid near it (no votes) takes its side from the polygons it
+    shares an edge with, so that polygons forming one surface (a box obstacle of five quads)
+    all face the same way.  Two polygons face the same way when they run along their shared
+    edge in opposite directions (their raw normals follow the vertex order).  Before, the
+    faces the water did not touch took the side of the fluid's centroid: four of a box's
+    five faces pointed into it.  ``entries``: [vertices list, frames, votes] per wall, the
+    votes (of the raw normals) filled in place."""
+    edges = {}
+    for w, (faces, _, _) in enumerate(entries):
+        v = np.round(faces[0], 9)
+        for a, b in zip(v, np.roll(v, -1, axis=0)):
+            edges.setdefault(frozenset((tuple(a), tuple(b))), []).append((w, tuple(a)))
+    neighbours = {w: [] for w in range(len(entries))}
+    for shared in edges.values():
+        for (w1, a1), (w2, a2) in ((x, y) for x in shared for y in shared if x[0] != y[0]):
+            neighbours[w1].append((w2, -1.0 if a1 == a2 else 1.0))   # same start: flipped
+    todo = [w for w, e in enumerate(entries) if e[2] != 0.0]
+    while todo:
+        w = todo.pop()
+        for u, flip in neighbours[w]:
+            if entries[u][2] == 0.0:
+                entries[u][2] = flip * np.sign(entries[w][2])
+                todo.append(u)
+    # a surface of several polygons that no fluid touches, with the fluid's centroid outside
+    # its box, is an obstacle: its polygons face away from its own centre
+    for w in range(len(entries)):
+        if entries[w][2] != 0.0 or not neighbours[w] or fluid_centre is None:
+            continue
+        comp, todo = {w}, [w]
+        while todo:
+            for u, _ in neighbours[todo.pop()]:
+                if u not in comp:
+                    comp.add(u), todo.append(u)
+        verts = np.concatenate([entries[u][0][0] for u in comp])
+        if np.all((fluid_centre >= verts.min(axis=0)) & (fluid_centre <= verts.max(axis=0))):
+            continue            # fluid around it: the centroid rule per polygon
+        centre = verts.mean(axis=0)
+        for u in comp:
+            o, n, _ = entries[u][1][0]
+            entries[u][2] = np.sign((o - centre) @ n)
+
+
 def _inside_polygon(x, pts):
     """Whether each 2D point of x lies inside the polygon pts (even-odd rule)."""
     inside = np.zeros(len(x), dtype=bool)
@@ -618,6 +661,7 @@ class WallSet:
         dim = self.dim
         origin, normal, eq, em, ne = [], [], [], [], []
         self.face_wall = []             # the [[fluid.walls]] entry of each face
+        entries = []            # per wall: (faces' vertices, frames, votes for the raw normals)
         for w, wall in enumerate(walls):
             key = f"fluid.walls[{w}].points"
             faces = _faces_of_wall(wall.points, wall.closed, dim)
@@ -643,6 +687,11 @@ class WallSet:
                                     - np.roll(pts[:, 0], -1) * pts[:, 1])
                 # the segment normals (-t_y, t_x) point into a counter-clockwise ring
                 votes = (-1.0 if area > 0 else 1.0) * (1.0 if outside else -1.0)
+            entries.append([faces, frames, votes])
+        if dim == 3:
+            _orient_by_shared_edges(entries, x_fluid.mean(axis=0) if len(x_fluid) else None)
+        for w, (faces, frames, votes) in enumerate(entries):
+            key = f"fluid.walls[{w}].points"
             if votes == 0.0:     # no fluid near the wall yet: the side of the fluid's centroid
                 c = x_fluid.mean(axis=0) if len(x_fluid) else None
                 votes = 0.0 if c is None else sum(np.sign((c - o) @ n) for o, n, _ in frames)

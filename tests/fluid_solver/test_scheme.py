@@ -649,3 +649,24 @@ def test_a_structure_motion_that_flings_a_member_is_reported_naming_it():
     with pytest.raises(FluidBlowUp, match=r"moves solid particle \d+ .* by 0.02 m > 1 h"):
         s.move_solids(jump, np.zeros((6, 2)), None, True)
     assert np.array_equal(s.solid_positions(), x0)     # a refused motion moves nothing
+
+
+def _box_obstacle_3d(x0, x1, y0, y1, top):
+    """A box on the floor as five quads, in mixed vertex orders."""
+    return tuple(WallParams(points=q) for q in (
+        ((x0, y0, 0), (x0, y1, 0), (x0, y1, top), (x0, y0, top)),
+        ((x1, y0, 0), (x1, y0, top), (x1, y1, top), (x1, y1, 0)),
+        ((x0, y0, 0), (x1, y0, 0), (x1, y0, top), (x0, y0, top)),
+        ((x0, y1, 0), (x1, y1, 0), (x1, y1, top), (x0, y1, top)),
+        ((x0, y0, top), (x1, y0, top), (x1, y1, top), (x0, y1, top))))
+
+
+@pytest.mark.parametrize("x0", [0.12, 0.3])     # near the water (one face voted), or far
+def test_a_3d_box_obstacle_of_five_quads_faces_out(x0):
+    """Its faces the water does not touch took the side of the fluid's centroid: four of the
+    five pointed into the box, which water coming over it could then enter."""
+    p = FluidParams(dx=0.02, tank=TankParams(lower=(0.0, 0.0, 0.0), upper=(0.5, 0.2, 0.3)),
+                    blocks=(BlockParams(lower=(0.0, 0.0, 0.0), upper=(0.1, 0.2, 0.2)),),
+                    walls=_box_obstacle_3d(x0, x0 + 0.1, 0.05, 0.15, 0.05))
+    s = FluidSolver(params=p, dimension=3, gravity=(0.0, 0.0, -9.81), dt=1e-3)
+    assert _faces_point_away_from(s, np.array([x0 + 0.05, 0.1, 0.025]))
