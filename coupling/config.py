@@ -162,6 +162,17 @@ class TransportParams:
                 raise ValueError(f"{key}: {ep!r} is not a zenoh endpoint like 'tcp/127.0.0.1:7447'")
 
 
+#: more steps than this get a warning (launch.py): 1e7 steps are days of a small run
+MANY_STEPS = 10**7
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:            # not on Linux
+        return os.cpu_count() or 1
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scene:
     scene: SceneParams
@@ -193,6 +204,21 @@ class Scene:
     def warnings(self) -> list[str]:
         """Valid but likely unintended choices, printed by launch.py before the run."""
         out = []
+        if self.n_steps > MANY_STEPS:
+            out.append(f"scene: {self.n_steps:.3g} steps of dt = {self.scene.dt:g} s to "
+                       f"end_time = {self.scene.end_time:g} s")
+        cores = _cores()
+        if self.fluid is not None and self.fluid.threads > cores:
+            out.append(f"fluid.threads = {self.fluid.threads} exceeds the {cores} cores; "
+                       f"{cores} are used")
+        if self.fluid is not None:
+            for k, b in enumerate(self.fluid.blocks):
+                thin = [a for a, (lo, hi) in enumerate(zip(b.lower, b.upper))
+                        if hi - lo < 2.5 * self.fluid.dx]
+                if thin:
+                    out.append(f"fluid.blocks[{k}]: one or two particles across axis {thin[0]} "
+                               f"(dx = {self.fluid.dx:g} m): the kernel's support is 3 dx "
+                               f"wide, so the block is not resolved")
         if self.fluid is not None and self.structure is not None and not any(
                 m.particles for m in self.structure.members):
             out.append("no member carries solid particles (structure.members[*].particles): "

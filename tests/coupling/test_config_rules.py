@@ -294,3 +294,20 @@ def test_a_2d_coupled_section_not_1_m_deep_is_warned_about():
     d["structure"]["sections"][0].pop("depth", None)
     (text,) = parse_scene(d).warnings()
     assert text.startswith("structure.sections[0]: section 'plate' is 0.02 m deep"), text
+
+
+def test_unlikely_choices_are_warned_about():
+    d = scene(HYDRO)
+    assert parse_scene(d).warnings() == []
+    d["scene"]["dt"] = 1e-12
+    d["fluid"]["dt_mode"] = "adaptive"
+    d["fluid"]["threads"] = 10**4
+    dx = d["fluid"]["dx"]
+    b = d["fluid"]["blocks"][0]
+    d["fluid"]["blocks"].append({"lower": [b["lower"][0], b["upper"][1] + 2 * dx],
+                                 "upper": [b["upper"][0], b["upper"][1] + 3 * dx]})
+    w = parse_scene(d).warnings()
+    assert len(w) == 3, w
+    assert w[0].startswith("scene: ") and "steps of dt = 1e-12 s" in w[0]
+    assert w[1].startswith("fluid.threads = 10000 exceeds the ")
+    assert w[2].startswith("fluid.blocks[1]: one or two particles across axis 1")
