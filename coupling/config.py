@@ -166,7 +166,8 @@ class TransportParams:
 MANY_STEPS = 10**7
 
 
-def _cores() -> int:
+def cores_available() -> int:
+    """CPU cores this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:            # not on Linux
@@ -207,7 +208,7 @@ class Scene:
         if self.n_steps > MANY_STEPS:
             out.append(f"scene: {self.n_steps:.3g} steps of dt = {self.scene.dt:g} s to "
                        f"end_time = {self.scene.end_time:g} s")
-        cores = _cores()
+        cores = cores_available()
         if self.fluid is not None and self.fluid.threads > cores:
             out.append(f"fluid.threads = {self.fluid.threads} exceeds the {cores} cores; "
                        f"{cores} are used")

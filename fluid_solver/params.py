@@ -38,6 +38,12 @@ class WallParams:
     points: tuple[Vec, ...] = field(metadata=_m("vertices [m]; 2D: polyline, 3D: one polygon"))
     closed: bool = field(default=False, metadata=_m("2D only: join the last point to the first"))
 
+    @property
+    def ring(self) -> bool:
+        """A 2D wall that encloses a region: closed, or an open polyline back at its start."""
+        return self.closed or (len(self.points) > 3
+                               and tuple(self.points[0]) == tuple(self.points[-1]))
+
     def check(self, scene):
         if len(self.points) < (2 if scene.dimension == 2 else 3):
             raise ValueError("points: a wall needs at least 2 points in 2D, 3 in 3D")
@@ -47,14 +53,13 @@ class WallParams:
         if scene.dimension == 2:
             if self.closed and len(self.points) < 3:
                 raise ValueError("points: a closed wall needs at least 3 points")
-            _check_simple_polyline(self.points, self.closed)
+            _check_simple_polyline(self.points, self.closed, self.ring)
 
 
-def _check_simple_polyline(points, closed):
+def _check_simple_polyline(points, closed, ring):
     """No two segments of a 2D wall that do not share a vertex may touch or cross: the wall's
     fluid side is one side of every segment, which a crossing wall does not have."""
     points = list(points)
-    ring = closed or (len(points) > 3 and list(points[0]) == list(points[-1]))
     if closed and len(points) > 1 and list(points[0]) == list(points[-1]):
         points = points[:-1]            # a closed ring may repeat its first point
     segs = [(points[k], points[k + 1]) for k in range(len(points) - 1)]

@@ -566,7 +566,8 @@ class FluidSolver:
                               f"(x={self.x[i].tolist()}, v={self.v[i].tolist()})")
 
     def _particle_label(self, i):
-        """'particle ID' of storage row i; a solid particle also names its member and element:
+        """'particle ID' of storage row i, by its id (the output's ``id``), not its row, which
+        the cell sort changes; a solid particle also names its member and element:
         the structure moves it (move_solids), so a blow-up there is the structure's motion."""
         if i < self.n_fluid:
             return f"particle {self.ids[i]}"
@@ -576,15 +577,18 @@ class FluidSolver:
 
     def _step_label(self):
         """'step N (t = T s)' of the step being taken: N counts the fluid's (sub-)steps from 0,
-        T is the time it starts at; messages name a particle by its id (the output's ``id``),
-        not its storage row."""
+        T is the time it starts at."""
         return f"step {self.step_index} (t = {self.time:.6g} s)"
+
+    def _periodic_axes(self):
+        """(dim,) bool: the periodic axes (no domain bound along them)."""
+        return np.zeros(self.dimension, dtype=np.bool_) if self.periodic is None else \
+            np.array(self.periodic, dtype=np.bool_)
 
     def _check_blow_up(self, x, v, p, dt):
         step = self._step_label()
         lo, hi = self._domain
-        per = np.zeros(x.shape[1], dtype=np.bool_) if self.periodic is None else \
-            np.array(self.periodic, dtype=np.bool_)
+        per = self._periodic_axes()
         bad, imax, d2max, out = _state_scan(x, self.x, v, p, lo, hi, ~per)
         if bad >= 0:
             i = bad
@@ -645,7 +649,7 @@ class FluidSolver:
         d = np.sqrt(np.sum(du * du, axis=1))
         x_new = self.x[nf:] + du
         lo, hi = self._domain
-        per = np.zeros(len(lo), dtype=bool) if self.periodic is None else np.array(self.periodic)
+        per = self._periodic_axes()
         outside = np.any(((x_new < lo) | (x_new > hi)) & ~per, axis=1)
         where = f"{self._step_label()}: the structure's motion"
         if not np.all(np.isfinite(d)):

@@ -674,9 +674,7 @@ class WallSet:
                 for q, m in edges:
                     near &= ((x_fluid - d[:, None] * n - q) @ m) >= -self.tol
                 votes += np.sum(np.sign(d[near]))
-            ring = wall.closed or (len(wall.points) > 3 and
-                                   list(wall.points[0]) == list(wall.points[-1]))
-            if dim == 2 and ring and len(x_fluid):
+            if dim == 2 and wall.ring and len(x_fluid):
                 # a closed wall bounds a region: the fluid side is outside it (an obstacle) if
                 # most of the fluid lies outside, else inside (a container).  The vote above
                 # saw no fluid near an obstacle in front of the water, and the centroid rule

@@ -18,7 +18,6 @@ reply carries ``timing``: seconds in fluid_step, mapping, exchange, volume_corre
 """
 from __future__ import annotations
 
-import os
 import time
 from collections import defaultdict
 
@@ -28,6 +27,7 @@ import numpy as np
 from fluid_solver.solids import SolidParticles
 from fluid_solver.solver import FluidSolver
 
+from ..config import cores_available
 from ..mapping import element_nodal_loads
 from ..protocol import Message
 
@@ -139,11 +139,7 @@ class FluidAdapter:
         Measured on 2 cores, 2D paper scene (2400 particles, ms per step, 3 runs each): loads
         after the step, 2 fluid threads 21.5; early, 2 threads 23.3 (the structure and zenoh
         threads preempt a fluid thread inside its parallel regions); early, 1 thread 18.7."""
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except AttributeError:            # not on Linux
-            cores = os.cpu_count() or 1
-        return numba.get_num_threads() < cores
+        return numba.get_num_threads() < cores_available()
 
     def _publish_loads(self, step, t, timing):
         """PMS step 5: eq 30 forces -> element nodal loads (eqs 31-34) -> the structure;
