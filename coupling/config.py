@@ -64,8 +64,12 @@ MONITOR_KINDS = {
     "fluid_inside_members": "fluid", "member_penetration": "fluid",
     # structure monitors
     "node_displacement": "structure", "node_velocity": "structure",
-    "strain_energy": "structure",
+    "strain_energy": "structure", "support_reaction": "structure", "base_shear": "structure",
+    "fluid_force": "structure",
 }
+#: structure monitors that name a node and a DOF, a DOF only, or a member and a DOF
+_NODE_MONITORS = ("node_displacement", "node_velocity", "support_reaction")
+_FORCE_DOFS = ("ux", "uy", "uz")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,9 +78,13 @@ class MonitorParams:
     name: str = field(metadata=_m("dataset name under /monitors"))
     kind: str = field(metadata=_m("what to record", choices=tuple(MONITOR_KINDS)))
     every: int = field(default=1, metadata=_m("record every N steps", ge=1))
-    node: int | None = field(default=None, metadata=_m("node id (node_* monitors)"))
+    node: int | None = field(default=None, metadata=_m(
+        "node id (node_* and support_reaction monitors)"))
     dof: str | None = field(default=None, metadata=_m(
-        "DOF (node_* monitors)", choices=("ux", "uy", "uz", "rx", "ry", "rz")))
+        "DOF (node_*, support_reaction); force direction ux/uy/uz (base_shear, fluid_force)",
+        choices=("ux", "uy", "uz", "rx", "ry", "rz")))
+    member: int | None = field(default=None, metadata=_m(
+        "member id (fluid_force; default: all members)"))
     point: Vec | None = field(default=None, metadata=_m("probe point [m] (pressure_probe)"))
 
     @property
@@ -84,12 +92,18 @@ class MonitorParams:
         return MONITOR_KINDS[self.kind]
 
     def options(self) -> dict:
-        return {k: v for k, v in (("node", self.node), ("dof", self.dof), ("point", self.point))
-                if v is not None}
+        return {k: v for k, v in (("node", self.node), ("dof", self.dof), ("point", self.point),
+                                  ("member", self.member)) if v is not None}
 
     def check(self, scene):
-        if self.kind.startswith("node_") and (self.node is None or self.dof is None):
+        if self.kind in _NODE_MONITORS and (self.node is None or self.dof is None):
             raise ValueError(f"node: monitor {self.name!r} of kind {self.kind!r} needs node and dof")
+        if self.kind in ("base_shear", "fluid_force") and self.dof not in _FORCE_DOFS:
+            raise ValueError(f"dof: monitor {self.name!r} of kind {self.kind!r} needs dof, one of "
+                             f"{list(_FORCE_DOFS)} (the force direction)")
+        if self.member is not None and self.kind != "fluid_force":
+            raise ValueError(f"member: monitor {self.name!r}: only fluid_force monitors take a "
+                             f"member")
         if self.kind == "pressure_probe":
             if self.point is None or len(self.point) != scene.scene.dimension:
                 raise ValueError(f"point: monitor {self.name!r} needs a point with "
@@ -106,10 +120,23 @@ class MonitorParams:
             if not all(lo[i] - 1e-12 <= x <= hi[i] + 1e-12 for i, x in enumerate(self.point)):
                 raise ValueError(f"point: monitor {self.name!r} probes {list(self.point)}, "
                                  f"outside the fluid tank [{list(lo)}, {list(hi)}]")
-        if self.kind.startswith("node_") and self.node not in {n.id for n in scene.structure.nodes}:
+        if self.kind in _NODE_MONITORS and self.node not in {n.id for n in scene.structure.nodes}:
             raise ValueError(f"node: monitor {self.name!r} names node {self.node}, "
                              f"which does not exist")
-        if self.kind.startswith("node_"):
+        if self.kind == "support_reaction" and self.node not in {
+                s.node for s in scene.structure.supports}:
+            raise ValueError(f"node: monitor {self.name!r} records the reaction at node "
+                             f"{self.node}, which has no support; supported nodes: "
+                             f"{sorted({s.node for s in scene.structure.supports})}")
+        if self.kind == "fluid_force":
+            if scene.participants != ("fluid", "structure"):
+                raise ValueError(f"kind: monitor {self.name!r} records the fluid force on "
+                                 f"members, but the scene is not coupled")
+            if self.member is not None and self.member not in {
+                    m.id for m in scene.structure.members}:
+                raise ValueError(f"member: monitor {self.name!r} names member {self.member}, "
+                                 f"which does not exist")
+        if self.kind in _NODE_MONITORS + ("base_shear", "fluid_force"):
             try:                        # the loads' rule: a fixed out-of-plane DOF records 0
                 check_dof_in_plane(self.dof, scene.dimension)
             except ValueError as e:

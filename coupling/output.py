@@ -64,7 +64,8 @@ MONITOR_UNITS = {
     "particles_outside": ("1", "1"), "wall_clamps": ("1", "1"), "mass": ("kg", "kg/m"),
     "fluid_inside_members": ("1", "1"), "member_penetration": ("dx", "dx"),
     "node_displacement": ("{dof}", "{dof}"), "node_velocity": ("{dof}/s", "{dof}/s"),
-    "strain_energy": ("J", "J"),
+    "strain_energy": ("J", "J"), "support_reaction": ("{force}", "{force}"),
+    "base_shear": ("N", "N"), "fluid_force": ("N", "N"),
 }
 TRACE_UNITS = {"step": "1", "phase": "", "process": "", "start": "s", "end": "s"}
 
@@ -72,7 +73,8 @@ TRACE_UNITS = {"step": "1", "phase": "", "process": "", "start": "s", "end": "s"
 def monitor_unit(kind: str, dimension: int, dof: str | None = None) -> str:
     """The unit of a monitor of ``kind`` (``MONITOR_UNITS``)."""
     unit = MONITOR_UNITS[kind][0 if dimension == 3 else 1]
-    return unit.replace("{dof}", "rad" if (dof or "").startswith("r") else "m")
+    rot = (dof or "").startswith("r")
+    return unit.replace("{dof}", "rad" if rot else "m").replace("{force}", "N m" if rot else "N")
 
 
 def field_unit(source: str, name: str, dimension: int) -> str:

@@ -23,6 +23,9 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
   chord, used by the member particles' volume renormalisation (eq 39).
 * ``element_frames()`` : ``(n_elem, 3, 3)`` current element triads, rows = local x, y, z.
 * ``reset()`` : back to the initial state.
+* ``reactions()`` (optional): ``(n_nodes, 6)`` support reactions at the fixed DOFs (force of
+  the supports on the frame), zero elsewhere; the ``support_reaction`` and ``base_shear``
+  monitors need it.
 * ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
   input checks, run by the scene loader before any process starts; raises
   ``ValueError("structure.<key>: ...")``.  It must be cheap (no time stepping, no long

@@ -45,6 +45,7 @@ class StructureAdapter:
         self.coupled = scene.participants == ("fluid", "structure")
         self.n_nodes = self.model.n_nodes
         self.nodal = np.zeros((self.n_nodes, 6))
+        self.element_loads = np.zeros((self.model.n_elements, 2, 6))
         self.newton_iterations = 0
         self._strain_warned = False
         if self.coupled:
@@ -101,7 +102,8 @@ class StructureAdapter:
                                       timeout=self.scene.transport.phase_timeout(step),
                                       where=self.tr.keys.loads, partner="fluid")
                 c1 = time.perf_counter()
-                self.nodal = assemble_nodal_loads(msg.body["element_loads"], self.model.elements,
+                self.element_loads = np.asarray(msg.body["element_loads"], dtype=float)
+                self.nodal = assemble_nodal_loads(self.element_loads, self.model.elements,
                                                   self.n_nodes)
                 timing["exchange"] += c1 - c0
                 timing["mapping"] += time.perf_counter() - c1
@@ -138,12 +140,22 @@ class StructureAdapter:
             arr = self.solver.displacements() if m.kind == "node_displacement" else \
                 self.solver.velocities()
             return float(arr[self.model.node_row(m.node), DOFS.index(m.dof)])
-        if m.kind == "strain_energy":
-            fn = getattr(self.solver, "strain_energy", None)
+        if m.kind in ("strain_energy", "support_reaction", "base_shear"):
+            what = "strain_energy" if m.kind == "strain_energy" else "reactions"
+            fn = getattr(self.solver, what, None)
             if fn is None:
                 raise ValueError(f"output.monitors: solver {self.scene.structure.solver!r} "
-                                 f"does not report strain_energy")
-            return float(fn())
+                                 f"does not report {what} (monitor {m.name!r})")
+            if m.kind == "strain_energy":
+                return float(fn())
+            if m.kind == "support_reaction":
+                return float(fn()[self.model.node_row(m.node), DOFS.index(m.dof)])
+            # the force the frame puts on its supports along dof (minus the reactions' sum)
+            return -float(np.sum(fn()[:, DOFS.index(m.dof)]))
+        if m.kind == "fluid_force":
+            # sum of the element end loads received this step (eqs 31-32 conserve the force)
+            sel = slice(None) if m.member is None else self.model.element_member == m.member
+            return float(np.sum(self.element_loads[sel, :, DOFS.index(m.dof)]))
         raise ValueError(f"output.monitors: {m.kind!r} is not a structure monitor")
 
     def close(self):

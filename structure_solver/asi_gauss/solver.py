@@ -228,6 +228,7 @@ class AsiGaussSolver(BeamSolver):
                         f"structure step {s0.t:.6g} -> {t_next:.6g} s failed, split into up to "
                         f"{MAX_SUBSTEPS} sub-steps; the last: {e}", residuals=e.residuals) from e
         self._state = st
+        self._external = ext.copy()
         return StepReport(iterations=iterations, residual=residual)
 
     def _advance(self, s0: FrameState, t_next: float, ext: np.ndarray):
@@ -292,6 +293,17 @@ class AsiGaussSolver(BeamSolver):
     def element_frames(self) -> np.ndarray:
         return self._state.frames.copy()
 
+    def reactions(self) -> np.ndarray:
+        """(n_nodes, 6) support reactions (force of the supports on the frame) at the fixed
+        DOFs, zero elsewhere: R = q + f_damp - (F_external + weight + F_scene) there; the
+        supported nodes do not move, so no inertia term (their lumped mass is not assembled)."""
+        st = self._state
+        r = st.q + st.fd - (self._external + self._weight + st.F)
+        out = np.zeros_like(r)
+        fixed = self.model.fixed.reshape(-1)
+        out[fixed] = r[fixed]
+        return out.reshape(-1, 6)
+
     def commit(self) -> None:
         self._saved = self._state.copy()
 
@@ -308,6 +320,7 @@ class AsiGaussSolver(BeamSolver):
                         broken=np.zeros(ne, dtype=bool), sigma=np.zeros((ne, 6)),
                         dl=np.zeros((ne, 7)), frames=self._T0.copy())
         self._state = st
+        self._external = np.zeros(n_dof)
         self._state.a[self._free] = self._initial_acceleration(st)
         self._saved = st.copy()
 

@@ -47,6 +47,10 @@ def _launch(tmp, data, end_time):
 @pytest.fixture(scope="module")
 def gate(tmp_path_factory):
     data = tomllib.loads((ROOT / "configs/closed_gate_2d.toml").read_text())
+    data["output"]["monitors"] += [{"name": "water_fx", "kind": "fluid_force", "dof": "ux"},
+                                   {"name": "shear", "kind": "base_shear", "dof": "ux"},
+                                   {"name": "r_top", "kind": "support_reaction", "node": 3,
+                                    "dof": "ux"}]
     return data, _launch(tmp_path_factory.mktemp("gate"), data, 0.2)
 
 
@@ -68,6 +72,22 @@ def test_gate_deflection_matches_the_timoshenko_beam(gate):
     print(f"closed gate mid-span deflection {settled:.6g} m, Timoshenko {exact:.6g} m, "
           f"{settled / exact - 1:+.2%}")
     assert settled == pytest.approx(exact, rel=0.03)
+
+
+def test_gate_loads_and_reactions_balance_the_hydrostatic_thrust(gate):
+    """The engineer's monitors: the fluid force on the gate is the hydrostatic thrust
+    rho g H^2 / 2 per metre of depth within 5 % (measured -4.0 % at dx = H/30: the pressure
+    forces of eq 30 on the solid particles sum to the thrust of a column 0.6 dx lower), and once the gate has settled the supports
+    carry it (base shear = fluid force within 1 %; each support takes part of it)."""
+    data, (cols, _, _) = gate
+    t = cols["time"] > 0.15
+    H = data["fluid"]["blocks"][0]["upper"][1]
+    thrust = data["fluid"]["rho0"] * 9.81 * H ** 2 / 2
+    fx, shear = cols["water_fx"][t].mean(), cols["shear"][t].mean()
+    print(f"closed gate fluid force {fx:.5g} N/m, thrust {thrust:.5g}, base shear {shear:.5g}")
+    assert fx == pytest.approx(thrust, rel=0.05)
+    assert shear == pytest.approx(fx, rel=0.01)
+    assert 0.0 < -cols["r_top"][t].mean() < fx
 
 
 def test_no_fluid_inside_the_quickstart_plate_during_the_impact(tmp_path):

@@ -311,3 +311,25 @@ def test_unlikely_choices_are_warned_about():
     assert w[0].startswith("scene: ") and "steps of dt = 1e-12 s" in w[0]
     assert w[1].startswith("fluid.threads = 10000 exceeds the ")
     assert w[2].startswith("fluid.blocks[1]: one or two particles across axis 1")
+
+
+def test_force_monitors_name_what_they_need():
+    d = scene()
+    d["output"]["monitors"] = [{"name": "r", "kind": "support_reaction", "node": 2, "dof": "ux"}]
+    bad(d, "output.monitors[0].node: monitor 'r' records the reaction at node 2",
+        "supported nodes: [1]")
+    d["output"]["monitors"] = [{"name": "v", "kind": "base_shear", "dof": "rz"}]
+    bad(d, "output.monitors[0].dof: monitor 'v' of kind 'base_shear' needs dof",
+        "['ux', 'uy', 'uz']")
+    d["output"]["monitors"] = [{"name": "v", "kind": "base_shear", "dof": "uz"}]
+    bad(d, "output.monitors[0].dof:", "out of plane")
+    d["output"]["monitors"] = [{"name": "f", "kind": "fluid_force", "dof": "ux"}]
+    bad(d, "output.monitors[0].kind: monitor 'f' records the fluid force", "not coupled")
+    d["output"]["monitors"] = [{"name": "r", "kind": "support_reaction", "node": 1, "dof": "rz"},
+                               {"name": "v", "kind": "base_shear", "dof": "ux"}]
+    parse_scene(d)
+    q = scene(QUICK)
+    q["output"]["monitors"] = [{"name": "f", "kind": "fluid_force", "dof": "ux", "member": 99}]
+    bad(q, "output.monitors[0].member: monitor 'f' names member 99")
+    q["output"]["monitors"][0]["member"] = q["structure"]["members"][0]["id"]
+    parse_scene(q)

@@ -142,3 +142,32 @@ def test_self_weight_gives_the_static_deflection_in_the_mean():
     sta.static(0.0, steps=1)
     assert sta.displacements()[1, 1] < 0
     assert dyn.displacements()[1, 1] == pytest.approx(sta.displacements()[1, 1], rel=1e-4)
+
+
+def test_reactions_balance_weight_scene_and_external_loads():
+    # a damped cantilever under gravity, a tip load and an external (fluid-like) tip force
+    # settles in static equilibrium: the support reactions balance every load (force: 1e-6
+    # relative; base moment: the loads' moment about the support, 1e-4 relative with the
+    # small deflection of the load points)
+    g = (0.0, -9.81)
+    p = cantilever(subsets=2, damping=DampingParams(a0=2000.0), tip_load=-500.0)
+    s = AsiGaussSolver(params=p, dimension=2, gravity=g, dt=1e-3)
+    ext = np.zeros((s.model.n_nodes, 6))
+    tip = s.model.node_row(2)
+    ext[tip, 0] = 300.0
+    for k in range(300):
+        s.step((k + 1) * 1e-3, ext)
+        s.commit()
+    R = s.reactions()
+    weight = s.self_weight()
+    base = s.model.node_row(1)
+    assert R[base, 0] == pytest.approx(-300.0, rel=1e-6)
+    assert R[base, 1] == pytest.approx(500.0 - weight[:, 1].sum(), rel=1e-6)
+    free = np.ones(s.model.n_nodes, bool)
+    free[base] = False
+    assert not R[free].any()
+    x = s.model.nodes[:, :2] + s.displacements()[:, :2]
+    loads = weight[:, :2] + ext[:, :2]
+    loads[tip, 1] += -500.0
+    moment = np.sum((x[:, 0] - x[base, 0]) * loads[:, 1] - (x[:, 1] - x[base, 1]) * loads[:, 0])
+    assert R[base, 5] == pytest.approx(-moment, rel=1e-4)
