@@ -102,6 +102,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
                 # perf_counter is CLOCK_MONOTONIC, shared by the processes of one host: the
                 # coordinator splits the round trip into request and reply latency with it
                 body.update(wall=t1 - t0, t_start=t0, t_end=t1)
+                body["report"] = {**body.get("report", {}), "messages": dict(tr.counts)}
                 reply = Message(type="ack", src=name, step=msg.step, t=msg.t, body=body)
             else:  # stop
                 tr.reply(query, Message(type="ack", src=name, step=msg.step, t=msg.t, body={}))

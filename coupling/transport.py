@@ -86,6 +86,10 @@ class Transport:
         self._lost: "queue.Queue[str]" = queue.Queue()
         self._entities = []
         self._control = None
+        #: data messages this process published and received (checked in step order by
+        #: ``receive``), reported in every phase reply: a lost message is a timeout and a
+        #: reordered one a ProtocolError, so equal counts on both sides mean none was lost
+        self.counts = {"published": 0, "received": 0}
 
     # -- lifecycle ----------------------------------------------------------------------
     def __enter__(self):
@@ -247,6 +251,7 @@ class Transport:
 
     def publish(self, pub, msg: Message):
         pub.put(encode(msg, run_id=self.run_id))
+        self.counts["published"] += 1
 
     def subscriber(self, key: str) -> "queue.Queue":
         q: "queue.Queue" = queue.Queue()
@@ -274,6 +279,7 @@ class Transport:
         if msg.step != step:
             raise ProtocolError(f"{expect!r} message on {where} is for step {msg.step}, "
                                 f"expected step {step} (a message was lost or duplicated)")
+        self.counts["received"] += 1
         return msg
 
 
