@@ -29,6 +29,10 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
   compilation).  The default runs the checks shared by all solvers: the frame model builds,
   and has no node on no member and no mechanism (``stability.check_mechanism``); a solver
   that overrides it calls it too (``super().check_input(...)``) or runs those checks itself.
+* Free bodies (``[[structure.bodies]]``, groups of members without supports): a solver that
+  runs them sets ``free_bodies = True`` and starts from ``initial_velocities()`` (a rigid
+  motion per body; zero elsewhere), also after ``reset()``; the default ``check_input``
+  refuses bodies for a solver that does not.
 """
 from __future__ import annotations
 
@@ -38,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bodies import initial_body_velocities
 from .model import FrameModel, build_frame_model
 from .stability import check_mechanism
 
@@ -62,6 +67,8 @@ class BeamSolver(abc.ABC):
 
     #: registry name, e.g. "asi_gauss"
     name: str = ""
+    #: runs ``[[structure.bodies]]`` (starts them from ``initial_velocities()``)
+    free_bodies: bool = False
 
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         self.params = params
@@ -73,7 +80,15 @@ class BeamSolver(abc.ABC):
     def check_input(cls, *, params, dimension: int, gravity, dt: float) -> None:
         """Reject input this solver cannot run (see the module docstring); default: the
         shared model checks, since a mechanism is a property of the frame, not of a solver."""
+        if params.bodies and not cls.free_bodies:
+            raise ValueError(f"structure.bodies: free bodies are not supported by the "
+                             f"{cls.name or cls.__name__!r} solver; use solver = 'asi_gauss'")
         check_mechanism(build_frame_model(params, dimension))
+
+    def initial_velocities(self) -> np.ndarray:
+        """(n_nodes, 6) velocities at t = 0: each free body's rigid motion
+        v0 + omega x (x - x_cm) and omega (``bodies.initial_body_velocities``), zero elsewhere."""
+        return initial_body_velocities(self.params, self.model)
 
     @property
     def model(self) -> FrameModel:

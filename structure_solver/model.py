@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import (DOFS, LoadParams, StructureParams, check_dof_in_plane,
+from .params import (DOFS, LoadParams, StructureParams, check_bodies, check_dof_in_plane,
                      check_member_references)
 from .sections import section_properties
 
@@ -78,6 +78,16 @@ class FrameModel:
     member_has_particles: np.ndarray       # (n_members,) bool, members.particles
     loads: tuple[LoadParams, ...] = ()
     load_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    # free bodies ([[structure.bodies]]): index into body_names, -1 where not in a body
+    body_names: tuple[str, ...] = ()
+    node_body: np.ndarray | None = None      # (n_nodes,) int; None: no body (all -1)
+    element_body: np.ndarray | None = None   # (n_elem,) int
+
+    def __post_init__(self):
+        for name, n in (("node_body", self.nodes.shape[0]),
+                        ("element_body", self.elements.shape[0])):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full(n, -1, dtype=np.int64))
 
     @property
     def n_nodes(self) -> int:
@@ -263,15 +273,26 @@ def build_frame_model(params: StructureParams, dimension: int) -> FrameModel:
             raise ValueError(f"structure.loads[{k}].dof: {e}") from None
         time_factor(load, 0.0)
         load_rows.append(row_of[load.node])
+    try:
+        check_bodies(params)
+    except ValueError as e:
+        raise ValueError(f"structure.{e}") from None
+    element_member = np.concatenate(emember).astype(np.int64)
+    elements = np.concatenate(elems).astype(np.int64)
+    element_body = np.full(element_member.size, -1, dtype=np.int64)
+    for b, body in enumerate(params.bodies):
+        element_body[np.isin(element_member, body.members)] = b
+    node_body = np.full(nodes.shape[0], -1, dtype=np.int64)
+    node_body[elements.reshape(-1)] = np.repeat(element_body, 2)
 
     return FrameModel(
         dimension=dimension, nodes=nodes, node_ids=node_ids,
-        elements=np.concatenate(elems).astype(np.int64),
-        element_member=np.concatenate(emember).astype(np.int64),
+        elements=elements, element_member=element_member,
         element_position=np.concatenate(epos).astype(np.int64),
         element_vecxy=np.concatenate(evecxy), fixed=fixed, point_mass=point_mass,
         member_ids=np.array([m.id for m in params.members], dtype=np.int64),
         member_end_rows=end_rows,
         member_has_particles=np.array([m.particles for m in params.members], dtype=bool),
         loads=tuple(params.loads), load_rows=np.array(load_rows, dtype=np.int64),
-        **per_elem)
+        body_names=tuple(b.name for b in params.bodies), node_body=node_body,
+        element_body=element_body, **per_elem)

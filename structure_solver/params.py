@@ -155,6 +155,34 @@ class DampingParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class BodyParams:
+    """A group of members declared free: no support, its rigid-body motion intended (the
+    mechanism check leaves its DOFs out); it starts with v0 + omega x (x - x_cm)."""
+    name: str = field(metadata=_m("body name (unique), used by monitors and error messages"))
+    members: tuple[int, ...] = field(metadata=_m(
+        "ids of the members that form the body; they share no node with members outside it"))
+    initial_velocity: Vec | None = field(default=None, metadata=_m(
+        "velocity of the body's centre of mass at t = 0 [m/s] (default: at rest)",
+        length="dim"))
+    initial_angular_velocity: Vec | None = field(default=None, metadata=_m(
+        "angular velocity about the centre of mass at t = 0 [rad/s]: 2D [omega_z], 3D "
+        "[wx, wy, wz] (default: no spin)"))
+
+    def check(self, scene):
+        if not self.members:
+            raise ValueError("members: a body needs at least one member")
+        if len(set(self.members)) != len(self.members):
+            dup = sorted({i for i in self.members if self.members.count(i) > 1})
+            raise ValueError(f"members: member(s) {dup} listed twice in body {self.name!r}")
+        w = self.initial_angular_velocity
+        want = 1 if scene.dimension == 2 else 3
+        if w is not None and len(w) != want:
+            what = "[omega_z] about z" if want == 1 else "[wx, wy, wz]"
+            raise ValueError(f"initial_angular_velocity: expected {want} component(s) in a "
+                             f"{scene.dimension}D scene ({what}), got {len(w)}")
+
+
+@dataclass(frozen=True, kw_only=True)
 class StructureParams:
     """A frame model and how to integrate it (METHOD.md section 2)."""
     solver: str = field(default="asi_gauss", metadata=_m(
@@ -186,6 +214,9 @@ class StructureParams:
     loads: tuple[LoadParams, ...] = field(default=(), metadata=_m("[[structure.loads]]"))
     point_masses: tuple[PointMassParams, ...] = field(default=(), metadata=_m(
         "[[structure.point_masses]]"))
+    bodies: tuple[BodyParams, ...] = field(default=(), metadata=_m(
+        "[[structure.bodies]]: free bodies (members without supports, moving as they are "
+        "loaded); every other member must be held by the supports"))
 
     def check(self, scene):
         node_ids = [n.id for n in self.nodes]
@@ -214,7 +245,9 @@ class StructureParams:
             for k, item in enumerate(items):
                 if item.node not in nodes:
                     raise ValueError(f"{group}[{k}].node: node {item.node} does not exist")
-        if not self.supports:
+        check_bodies(self)
+        in_body = {mid for b in self.bodies for mid in b.members}
+        if not self.supports and not {m.id for m in self.members} <= in_body:
             raise ValueError("supports: the frame has no supports (a mechanism)")
         if self.dt is not None:
             ratio = scene.dt / self.dt
@@ -225,6 +258,45 @@ class StructureParams:
             raise ValueError("plasticity: every material needs yield_stress when plasticity = true")
         if self.fracture and any(m.fracture_strain is None for m in self.materials):
             raise ValueError("fracture: every material needs fracture_strain when fracture = true")
+
+
+def check_bodies(params: StructureParams) -> None:
+    """``[[structure.bodies]]``: unique names, existing members, each member in at most one
+    body, no node shared with a member outside the body, no support on a body's node;
+    raises ``ValueError("bodies[k].<key>: ...")``."""
+    members = {m.id: m for m in params.members}
+    owner, names = {}, {}
+    for k, body in enumerate(params.bodies):
+        if body.name in names:
+            raise ValueError(f"bodies[{k}].name: {body.name!r} is already defined by "
+                             f"bodies[{names[body.name]}]; names must be unique")
+        names[body.name] = k
+        for mid in body.members:
+            if mid not in members:
+                raise ValueError(f"bodies[{k}].members: member {mid} does not exist")
+            if mid in owner:
+                raise ValueError(f"bodies[{k}].members: member {mid} is already in body "
+                                 f"{params.bodies[owner[mid]].name!r}; a member belongs to "
+                                 f"at most one body")
+            owner[mid] = k
+    users = {}                                   # node id -> member ids on it
+    for m in params.members:
+        for n in m.nodes:
+            users.setdefault(n, []).append(m.id)
+    supported = {s.node for s in params.supports}
+    for k, body in enumerate(params.bodies):
+        for mid in body.members:
+            for n in members[mid].nodes:
+                other = [o for o in users[n] if owner.get(o) != k]
+                if other:
+                    raise ValueError(
+                        f"bodies[{k}].members: member {mid} is joined at node {n} to member "
+                        f"{other[0]}, which is not in body {body.name!r}; add it to the body "
+                        f"or give the body its own node")
+                if n in supported:
+                    raise ValueError(f"bodies[{k}].members: node {n} of member {mid} has a "
+                                     f"support, but body {body.name!r} is free; remove the "
+                                     f"support or the member from the body")
 
 
 def check_dof_in_plane(dof: str, dimension: int) -> None:

@@ -4,6 +4,9 @@
 DOFs (global DOF of node row ``n``, component ``c`` in ux uy uz rx ry rz: ``6 n + c``);
 ``check_mechanism`` finds its near-zero eigenvalues and names the DOFs of the free motions.
 ``BeamSolver.check_input`` runs it for every solver; ASI-Gauss passes its own stiffness.
+The DOFs of declared free bodies (``[[structure.bodies]]``) are left out: their rigid-body
+motions are intended, and a body shares no node with the rest of the frame, so the
+stiffness of the remaining DOFs is the same with or without them.
 """
 from __future__ import annotations
 
@@ -105,6 +108,12 @@ def check_mechanism(model, K=None) -> None:
                          f"are connected to no member and not fully supported")
     free = free_dofs(model)
     K = frame_stiffness(model) if K is None else K
+    held = model.node_body[free // 6] < 0          # not in a free body
+    if not held.all():
+        free = free[held]
+        if free.size == 0:
+            return
+        K = K.tocsr()[held][:, held]
     # Jacobi-scaled to unit diagonal, so that the tolerance does not depend on units or sizes
     D = sp.diags(1.0 / np.sqrt(np.abs(K.diagonal())))
     S = (D @ K @ D).tocsc()

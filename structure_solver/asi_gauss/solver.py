@@ -69,6 +69,7 @@ class AsiGaussSolver(BeamSolver):
     """ASI-Gauss beam solver (METHOD.md section 2)."""
 
     name = "asi_gauss"
+    free_bodies = True
 
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         super().__init__(params=params, dimension=dimension, gravity=gravity, dt=dt)
@@ -123,6 +124,7 @@ class AsiGaussSolver(BeamSolver):
         self._a0, self._a1 = rayleigh_coefficients(p.damping)
         Ke = elastic_element_stiffness(self._B0, self._asi_s, self._L0, self._D)
         check_model(m, p, sig0=self._sig0, stiffness=self._asm.matrix(self._asm.assemble(Ke)))
+        self._v_start = self.initial_velocities().reshape(-1)
         self._buf = dict(f_int=np.zeros((ne, 12)), f_damp=np.zeros((ne, 12)),
                          Ke=np.zeros((ne, 12, 12)), sigma=np.zeros((ne, 6)),
                          eps_p=np.zeros((ne, 6)), dlam=np.zeros(ne), eps_gen=np.zeros((ne, 6)),
@@ -308,12 +310,17 @@ class AsiGaussSolver(BeamSolver):
                         broken=np.zeros(ne, dtype=bool), sigma=np.zeros((ne, 6)),
                         dl=np.zeros((ne, 7)), frames=self._T0.copy())
         self._state = st
+        if self._v_start.any():                  # free bodies' rigid motion at t = 0
+            st.v[self._free] = self._v_start[self._free]
+            self._evaluate(st)
+            st.fd = self._vector(self._buf["f_damp"])
         self._state.a[self._free] = self._initial_acceleration(st)
         self._saved = st.copy()
 
     def _initial_acceleration(self, st: FrameState) -> np.ndarray:
         """M a0 = F(0) + weight - q - C v (zero when there is no load at t = 0)."""
-        rhs = (st.F + self._weight - st.q)[self._free]
+        f = self._free
+        rhs = (st.F + self._weight - st.q - st.fd)[f] - self._a0 * (self._M @ st.v[f])
         if not np.any(rhs):
             return np.zeros(self._free.size)
         from scipy.sparse.linalg import spsolve

@@ -108,6 +108,9 @@ class OpenSeesSolver(BeamSolver):
         if params.contact:
             raise ValueError("structure.contact: particle-based member contact is not "
                              "implemented by the 'opensees' solver; set contact = false")
+        if params.bodies:
+            raise ValueError("structure.bodies: free bodies are not supported by the "
+                             "'opensees' solver; use solver = 'asi_gauss'")
         if params.mass != "lumped":
             raise ValueError(f"structure.mass: the opensees solver supports 'lumped' only "
                              f"(forceBeamColumn ignores -cMass), got {params.mass!r}")
