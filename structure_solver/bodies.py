@@ -68,3 +68,44 @@ def initial_body_velocities(params, model: FrameModel) -> np.ndarray:
         v[rows, :3] = v0 + np.cross(w, model.nodes[rows] - centres[b])
         v[rows, 3:] = w
     return v
+
+
+def rigid_body_accelerations(params, model: FrameModel, mass, dofs) -> np.ndarray:
+    """(6 n_nodes,) accelerations of the bodies' initial rigid motions (zero elsewhere), so
+    that a solver's first step continues it instead of exciting the stiff elastic modes.
+
+    For a body spinning at omega: ``a = alpha x r + omega x (omega x r)`` on ux uy uz and
+    ``alpha`` on rx ry rz, ``r = x - x_cm``.  ``alpha`` (and a zero acceleration of the
+    centre) make the inertia forces free of net force and torque, ``Phi^T M a = 0`` with
+    ``Phi`` the body's six rigid modes: Euler's torque-free equation for the solver's own
+    mass matrix ``mass`` (sparse or dense, rows and columns ``dofs`` of the flat
+    6 n_nodes DOF vector).  Loads and gravity are the solver's part (``M a = F - q``).
+    """
+    n = model.n_nodes
+    out = np.zeros(6 * n)
+    if not params.bodies:
+        return out
+    spin = initial_body_velocities(params, model)[:, 3:]
+    centres = body_centres_of_mass(model)
+    dofs = np.asarray(dofs)
+    for b in range(len(params.bodies)):
+        rows = np.flatnonzero(model.node_body == b)
+        w = spin[rows[0]]
+        if not w.any():
+            continue
+        r = model.nodes[rows] - centres[b]
+        ac = np.zeros((n, 6))
+        ac[rows, :3] = np.cross(w, np.cross(w, r))
+        phi = np.zeros((n, 6, 6))                       # (node, dof, mode)
+        for k in range(3):
+            e = np.eye(3)[k]
+            phi[rows, k, k] = 1.0
+            phi[rows, :3, 3 + k] = np.cross(e, r)
+            phi[rows, 3 + k, 3 + k] = 1.0
+        P = phi.reshape(6 * n, 6)[dofs]
+        P = P[:, np.linalg.norm(P, axis=0) > 0.0]       # 2D: the in-plane modes
+        acf = ac.reshape(-1)[dofs]
+        MP = mass @ P
+        q = np.linalg.solve(P.T @ MP, -(MP.T @ acf))
+        out[dofs] += P @ q + acf
+    return out

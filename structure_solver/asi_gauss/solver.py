@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..bodies import rigid_body_accelerations
 from ..damping import rayleigh_coefficients
 from ..interface import BeamSolver, StepReport, StructureDivergence
 from ..model import build_frame_model
@@ -125,6 +126,7 @@ class AsiGaussSolver(BeamSolver):
         Ke = elastic_element_stiffness(self._B0, self._asi_s, self._L0, self._D)
         check_model(m, p, sig0=self._sig0, stiffness=self._asm.matrix(self._asm.assemble(Ke)))
         self._v_start = self.initial_velocities().reshape(-1)
+        self._a_rigid = rigid_body_accelerations(p, m, self._M, self._free)
         self._buf = dict(f_int=np.zeros((ne, 12)), f_damp=np.zeros((ne, 12)),
                          Ke=np.zeros((ne, 12, 12)), sigma=np.zeros((ne, 6)),
                          eps_p=np.zeros((ne, 6)), dlam=np.zeros(ne), eps_gen=np.zeros((ne, 6)),
@@ -310,11 +312,12 @@ class AsiGaussSolver(BeamSolver):
                         broken=np.zeros(ne, dtype=bool), sigma=np.zeros((ne, 6)),
                         dl=np.zeros((ne, 7)), frames=self._T0.copy())
         self._state = st
+        self._state.a[self._free] = self._initial_acceleration(st)
         if self._v_start.any():                  # free bodies' rigid motion at t = 0
             st.v[self._free] = self._v_start[self._free]
             self._evaluate(st)
             st.fd = self._vector(self._buf["f_damp"])
-        self._state.a[self._free] = self._initial_acceleration(st)
+            st.a[self._free] = self._initial_acceleration(st) + self._a_rigid[self._free]
         self._saved = st.copy()
 
     def _initial_acceleration(self, st: FrameState) -> np.ndarray:

@@ -209,3 +209,146 @@ def test_initial_velocities_are_a_rigid_motion_about_the_centre_of_mass(dimensio
     s.step(1e-3, np.zeros((m.n_nodes, 6)))
     s.reset()
     assert np.allclose(s.velocities(), v, rtol=0, atol=1e-14)
+
+
+# ------------------------------------------------------------------ large rigid motion
+def _pair_distances(x):
+    return np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+
+
+def _run_rigid(p, dimension, *, dt, n_steps):
+    """Run ``n_steps`` in zero gravity moving the member particles each step; returns the
+    largest |axial strain|, the kinetic energy at the start and its largest relative change,
+    the largest relative change of the particles' pairwise distances, and the solver."""
+    s = AsiGaussSolver(params=p, dimension=dimension, gravity=(0.0,) * dimension, dt=dt)
+    particles = generate_member_particles(s.model, 0.025)
+    kin = MemberKinematics(particles=particles, model=s.model)
+    d0 = _pair_distances(particles.x0)
+    off = d0 > 1e-3                      # pairs apart (members overlap at their joints)
+    k0 = s.energy()[0]
+    ext = np.zeros((s.model.n_nodes, 6))
+    strain = energy = rigid = 0.0
+    for k in range(n_steps):
+        s.step((k + 1) * dt, ext)
+        s.commit()
+        strain = max(strain, float(np.abs(s.element_axial_strain()).max()))
+        energy = max(energy, abs(s.energy()[0] / k0 - 1.0))
+        kin.update(s.displacements(), s.velocities())
+        if k % 50 == 49 or k == n_steps - 1:
+            d = _pair_distances(kin.positions())
+            rigid = max(rigid, float(np.abs(d[off] / d0[off] - 1.0).max()))
+    return strain, k0, energy, rigid, s, kin
+
+
+def _angular_momentum(s):
+    """Sum of x_i x p_i + (rotational momenta) with p = M v (the solver's mass matrix)."""
+    f = s.free_dofs
+    p = np.zeros(6 * s.model.n_nodes)
+    p[f] = s.mass_matrix() @ s.velocities().reshape(-1)[f]
+    p = p.reshape(-1, 6)
+    x = s.model.nodes + s.displacements()[:, :3]
+    return np.cross(x, p[:, :3]).sum(axis=0) + p[:, 3:].sum(axis=0)
+
+
+def _check_drift(s, v0, t):
+    """The centre of mass moved v0 t (zero gravity) to 1e-6 relative."""
+    m = s.model
+    x = m.nodes + s.displacements()[:, :3]
+    moved = body_centres_of_mass(m, x)[0] - body_centres_of_mass(m)[0]
+    assert np.linalg.norm(moved[:v0.size] - v0 * t) < 1e-6 * np.linalg.norm(v0 * t)
+    return x, moved
+
+
+def _spin(dimension, omega):
+    """2D: about z; 3D: about the tilted axis (1, 2, 3)/sqrt(14)."""
+    if dimension == 2:
+        return (omega,)
+    axis = np.array([1.0, 2.0, 3.0])
+    return tuple(omega * axis / np.linalg.norm(axis))
+
+
+#: a beam of three subsets (0.6 x 0.2 (x 0.1) m) spinning at 0.1 rad/s, stepped at
+#: omega dt = 2e-3 with HHT alpha = 0 (no numerical damping).  A straight beam's centrifugal
+#: load is axial: strain rho omega^2 L^2 / (8 E) = 2e-11, below the bounds, so any strain or
+#: particle distortion above them is a kinematic error.  (Frames bend under it: see below.
+#: With alpha = 0 the trapezoidal rule grows the axial and bending vibration exponentially
+#: from about omega dt = 5e-3 here; alpha < 0 damps it.)
+BEAM_OMEGA, BEAM_DT, TURNS = 0.1, 0.02, 2
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_a_free_beam_turns_and_drifts_rigidly_and_keeps_its_energy(dimension):
+    n = int(round(TURNS * 2 * np.pi / BEAM_OMEGA / BEAM_DT))
+    v0 = np.array([0.12, -0.05, 0.03])[:dimension]        # 15 m, 6 m, 4 m over the turns
+    end = (0.6, 0.2, 0.1)[:dimension]
+    p = _params([(1, (0.0,) * dimension), (2, end)], [(1, 1, 2)], subsets=3, alpha=0.0,
+                bodies=(BodyParams(name="log", members=(1,), initial_velocity=tuple(v0),
+                                   initial_angular_velocity=_spin(dimension, BEAM_OMEGA)),))
+    s0 = AsiGaussSolver(params=p, dimension=dimension, gravity=(0.0,) * dimension, dt=BEAM_DT)
+    h0 = _angular_momentum(s0)
+    strain, k0, energy, rigid, s, kin = _run_rigid(p, dimension, dt=BEAM_DT, n_steps=n)
+    assert strain < 1e-9
+    assert energy < 1e-6
+    assert rigid < 1e-9
+    t = n * BEAM_DT
+    x, moved = _check_drift(s, v0, t)
+    assert np.linalg.norm(_angular_momentum(s) - h0) < 1e-6 * np.linalg.norm(h0)
+    if dimension == 2:
+        # turned about the centre of mass by omega t less the trapezoidal rule's phase lag,
+        # (omega dt)^2 / 12 per radian (4e-6 rad here): every node where the rigid motion
+        # puts it, to 1e-8 m
+        cm0 = body_centres_of_mass(s.model)[0]
+        angle = BEAM_OMEGA * t * (1.0 - (BEAM_OMEGA * BEAM_DT) ** 2 / 12.0)
+        c, sn = np.cos(angle), np.sin(angle)
+        rot = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+        expect = cm0 + moved + (s.model.nodes - cm0) @ rot.T
+        assert np.abs(x - expect).max() < 1e-8
+
+
+#: frames bend under their centrifugal load, theta ~ rho A omega^2 r L^3 / (6 E I) = 1.4e-8
+#: rad at 0.1 rad/s for the 0.6 m arms; at 0.005 rad/s it is 3e-11.  Stepped at
+#: omega dt = 5e-3 with the default HHT alpha (-0.05), which damps the stiff elastic modes.
+FRAME_OMEGA, FRAME_DT = 0.005, 1.0
+FRAMES = {2: BOX_2D,      # an open box 0.6 x 0.4 of three members
+          3: dict(nodes=[(1, (0.0, 0.0, 0.0)), (2, (0.5, 0.0, 0.0)), (3, (0.0, 0.4, 0.0)),
+                         (4, (0.0, 0.0, 0.3))],
+                  members=[(1, 1, 2), (2, 1, 3), (3, 1, 4)])}   # a corner of three arms
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_a_free_frame_turns_and_drifts_rigidly(dimension):
+    n = int(round(TURNS * 2 * np.pi / FRAME_OMEGA / FRAME_DT))
+    v0 = np.array([0.006, -0.0025, 0.0015])[:dimension]   # 15 m, 6 m, 4 m
+    frame = FRAMES[dimension]
+    p = _params(frame["nodes"], frame["members"], subsets=1, alpha=-0.05,
+                bodies=(BodyParams(name="debris", members=(1, 2, 3), initial_velocity=tuple(v0),
+                                   initial_angular_velocity=_spin(dimension, FRAME_OMEGA)),))
+    strain, k0, energy, rigid, s, kin = _run_rigid(p, dimension, dt=FRAME_DT, n_steps=n)
+    assert strain < 1e-9
+    assert energy < 1e-6
+    assert rigid < 1e-9
+    _check_drift(s, v0, n * FRAME_DT)
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_a_free_body_falls_with_g(dimension):
+    # HHT (default alpha) integrates a constant acceleration exactly; the body stays unloaded
+    g = np.zeros(dimension)
+    g[-1] = -9.81
+    frame = FRAMES[dimension]
+    p = _params(frame["nodes"], frame["members"], subsets=2, alpha=-0.05,
+                bodies=(BodyParams(name="debris", members=(1, 2, 3)),))
+    dt, n = 1e-3, 500
+    s = AsiGaussSolver(params=p, dimension=dimension, gravity=tuple(g), dt=dt)
+    ext = np.zeros((s.model.n_nodes, 6))
+    for k in range(n):
+        s.step((k + 1) * dt, ext)
+        s.commit()
+    t = n * dt
+    m = s.model
+    moved = body_centres_of_mass(m, m.nodes + s.displacements()[:, :3])[0] \
+        - body_centres_of_mass(m)[0]
+    fall = 0.5 * g * t * t
+    assert np.linalg.norm(moved[:dimension] - fall) < 1e-6 * np.linalg.norm(fall)
+    assert s.velocities()[:, dimension - 1] == pytest.approx(g[-1] * t, rel=1e-9)
+    assert np.abs(s.element_axial_strain()).max() < 1e-12
