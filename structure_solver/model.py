@@ -14,7 +14,9 @@ Local axes of an element: local x from node A to node B.
 * 2D (plane frame in x-y): local z = global z, ``e_y = e_z x e_x`` (in plane); the DOFs uz, rx,
   ry of every node are fixed.  ``members.orientation`` must not be given.
 
-``element_vecxy`` stores the unit local y of the reference configuration.
+``element_vecxy`` stores the unit local y of the reference configuration.  ``node_body`` and
+``element_body`` give each node's and element's free body (``[[structure.bodies]]``, index
+into ``body_names``; -1 for the supported frame), so that contact and monitors group by body.
 """
 from __future__ import annotations
 
