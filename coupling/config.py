@@ -279,6 +279,11 @@ class Scene:
                 raise ValueError(f"structure.{e}") from None
             cls.check_input(params=self.structure, dimension=s.dimension, gravity=s.gravity,
                             dt=self.structure.dt or s.dt)
+            if self.structure.contact is not None:
+                from structure_solver.contact.checks import check_initial_overlap
+
+                from .adapters.structure import contact_model
+                check_initial_overlap(contact_model(self, model, self.structure.dt or s.dt))
 
     def _thin_member_warnings(self):
         """Wet members with fewer particle layers across a section axis than fill every lattice
@@ -357,6 +362,13 @@ def parse_scene(data: dict, *, source: str = "<scene>") -> Scene:
     dim = data["scene"].get("dimension")
     if dim not in (2, 3):
         raise ConfigError(f"scene.dimension: {dim!r} is not allowed; choose 2 or 3")
+    structure = data.get("structure")
+    if isinstance(structure, dict) and isinstance(structure.get("contact"), bool):
+        # the shorthand: contact = true is the [structure.contact] table of defaults
+        structure = dict(structure)
+        if structure.pop("contact"):
+            structure["contact"] = {}
+        data = {**data, "structure": structure}
     scene = build(Scene, data, "", dim=dim)
     check_tree(scene, scene, "")
     return scene

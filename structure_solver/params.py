@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .contact.params import ContactParams
+
 Vec = tuple[float, ...]
 DOFS = ("ux", "uy", "uz", "rx", "ry", "rz")
 #: most subsets per member and elements (2 per subset) per frame: asi_gauss holds about 12 kB
@@ -174,9 +176,10 @@ class StructureParams:
         "co-rotational large-rotation kinematics"))
     plasticity: bool = field(default=False, metadata=_m("plastic hinges (needs yield_stress)"))
     fracture: bool = field(default=False, metadata=_m("member fracture (needs fracture_strain)"))
-    contact: bool = field(default=False, metadata=_m(
-        "particle-based member contact: implemented by neither 'asi_gauss' nor 'opensees' "
-        "(true is rejected); for a solver that implements it"))
+    contact: ContactParams | None = field(default=None, metadata=_m(
+        "particle-based contact of member surfaces, with walls and between members that are "
+        "not joined; 'contact = true' takes every default; asi_gauss runs it, opensees refuses "
+        "it"))
     damping: DampingParams | None = field(default=None, metadata=_m("Rayleigh damping"))
     materials: tuple[MaterialParams, ...] = field(metadata=_m("[[structure.materials]]"))
     sections: tuple[SectionParams, ...] = field(metadata=_m("[[structure.sections]]"))

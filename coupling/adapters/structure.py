@@ -15,6 +15,7 @@ import numpy as np
 from structure_solver.interface import solver_class
 from structure_solver.member_particles import MemberKinematics, generate_member_particles
 from structure_solver.params import DOFS
+from structure_solver.stepping import StructureStepper
 
 from ..mapping import assemble_nodal_loads
 from ..protocol import Message
@@ -53,6 +54,7 @@ class StructureAdapter:
             self.kin = MemberKinematics(particles=self.particles, model=self.model)
             self.pub = tr.publisher(tr.keys.motion)
             self.sub = tr.subscriber(tr.keys.loads)
+        self.stepper = StructureStepper(self.solver, contact_model(scene, self.model, dt_s))
 
     def meta(self):
         meta = {"dimension": self.dim, "n_nodes": self.n_nodes,
@@ -72,11 +74,8 @@ class StructureAdapter:
         return {"n_nodes": self.n_nodes, "n_elements": int(self.model.n_elements)}
 
     def _advance(self, step, t):
-        t0 = t - self.scene.dt
-        for k in range(self.substeps):
-            rep = self.solver.step(t0 + (k + 1) * self.dt_s, self.nodal)
-            self.solver.commit()
-            self.newton_iterations += rep.iterations
+        rep = self.stepper.advance(t - self.scene.dt, t, self.substeps, self.nodal)
+        self.newton_iterations += rep.iterations
         if not self._strain_warned:
             self._check_strain(step, t)
 
@@ -150,3 +149,33 @@ class StructureAdapter:
         close = getattr(self.solver, "close", None)
         if close is not None:
             close()
+
+
+def contact_walls(scene):
+    """The fluid's tank box (open top as declared) and polygon walls as ``ContactWalls``
+    (plain arrays: the structure solver never imports the fluid); empty without [fluid]."""
+    from structure_solver.contact.walls import ContactWalls
+
+    walls = ContactWalls.empty()
+    fluid = scene.fluid
+    if fluid is None:
+        return walls
+    if fluid.tank is not None:
+        walls = walls + ContactWalls.box(fluid.tank.lower, fluid.tank.upper, fluid.tank.open_top)
+    if fluid.walls:
+        walls = walls + (ContactWalls.polylines([(w.points, w.closed) for w in fluid.walls])
+                         if scene.dimension == 2 else
+                         ContactWalls.polygons([w.points for w in fluid.walls]))
+    return walls
+
+
+def contact_model(scene, model, dt_s):
+    """The scene's ``ContactModel`` (None without [structure.contact]); its spacing defaults
+    to fluid.dx."""
+    params = scene.structure.contact
+    if params is None:
+        return None
+    from structure_solver.contact.model import ContactModel
+
+    return ContactModel(params, model, contact_walls(scene), dt=dt_s,
+                        spacing=scene.fluid.dx if scene.fluid is not None else None)

@@ -73,9 +73,6 @@ class AsiGaussSolver(BeamSolver):
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         super().__init__(params=params, dimension=dimension, gravity=gravity, dt=dt)
         p = params
-        if p.contact:
-            raise ValueError("structure.contact: particle-based member contact is not "
-                             "implemented by the 'asi_gauss' solver; set contact = false")
         m = build_frame_model(p, dimension)
         self.model = m
         self.nodes, self.elements, self.element_member = m.nodes, m.elements, m.element_member

@@ -106,8 +106,9 @@ class OpenSeesSolver(BeamSolver):
             raise ValueError("structure.fracture: not supported by the opensees solver; set "
                              "fracture = false or use solver = 'asi_gauss'")
         if params.contact:
-            raise ValueError("structure.contact: particle-based member contact is not "
-                             "implemented by the 'opensees' solver; set contact = false")
+            raise ValueError("structure.contact: particle-based member contact is not run by "
+                             "the 'opensees' solver; remove [structure.contact] (or set "
+                             "contact = false) or use solver = 'asi_gauss'")
         if params.mass != "lumped":
             raise ValueError(f"structure.mass: the opensees solver supports 'lumped' only "
                              f"(forceBeamColumn ignores -cMass), got {params.mass!r}")
