@@ -31,10 +31,10 @@ class ContactParticles:
         return self.particles.n
 
 
-def _surface(s, a, b, spacing) -> np.ndarray:
+def _surface(axes, spacing) -> np.ndarray:
     """True where a lattice point is first or last along one of its axes."""
-    keep = np.zeros(s.size, dtype=bool)
-    for c in (s, a, b):
+    keep = np.zeros(axes[0].size, dtype=bool)
+    for c in axes:
         idx = np.rint((c - c.min()) / spacing).astype(np.int64)
         keep |= (idx == 0) | (idx == idx.max())
     return keep
@@ -55,7 +55,9 @@ def contact_particles(model: FrameModel, spacing: float) -> ContactParticles:
         xa = model.nodes[model.member_end_rows[k, 0]]
         axis_point = full.x0[sel] - full.offset0[sel]
         s = (axis_point - xa) @ ex
-        keep[sel] = _surface(s, full.offset0[sel] @ ey, full.offset0[sel] @ ez, spacing)
+        axes = (s, full.offset0[sel] @ ey) + ((full.offset0[sel] @ ez,)
+                                              if model.dimension == 3 else ())
+        keep[sel] = _surface(axes, spacing)
     pick = np.flatnonzero(keep)
     sub = MemberParticles(x0=full.x0[pick], volume0=full.volume0[pick],
                           element=full.element[pick], member=full.member[pick],

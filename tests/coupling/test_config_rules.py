@@ -189,8 +189,7 @@ SOLVER_CHECKS = [
      ["structure.solver", "'structure_solver.model:Nope' is not a BeamSolver subclass"]),
     ("no_module", _edit("solver", "nosuchpkg.mod:Cls"), ["structure.solver", "cannot import"]),
     ("contact", _edit("contact", True),
-     ["structure.contact: particle-based member contact is not implemented by the "
-      "'asi_gauss' solver"]),
+     ["structure.contact.spacing: required in a scene without [fluid]"]),
 ]
 
 
@@ -202,8 +201,8 @@ def test_beam_solver_checks_run_before_any_process(d, fragments):
 
 @pytest.mark.parametrize("key, value, fragment", [
     ("fracture", True, "structure.fracture: not supported by the opensees solver"),
-    ("contact", True, "structure.contact: particle-based member contact is not implemented "
-                      "by the 'opensees' solver"),
+    ("contact", True, "structure.contact: particle-based member contact is not run by the "
+                      "'opensees' solver"),
     ("mass", "consistent", "structure.mass: the opensees solver supports 'lumped' only"),
 ])
 def test_opensees_rejects_what_it_does_not_implement(key, value, fragment):
@@ -214,9 +213,10 @@ def test_opensees_rejects_what_it_does_not_implement(key, value, fragment):
     bad(_edit(key, value, d), fragment)
 
 
-def test_contact_description_says_it_is_not_implemented():
-    line = next(x for x in describe_all().splitlines() if "structure.contact" in x)
-    assert "implemented by neither 'asi_gauss' nor 'opensees'" in line
+def test_contact_keys_are_described():
+    lines = [x for x in describe_all().splitlines() if "structure.contact." in x]
+    for key in ("spacing", "stiffness", "restitution", "friction", "max_penetration"):
+        assert any(f"structure.contact.{key} = " in x for x in lines), key
 
 
 @pytest.mark.parametrize("group, key", [("materials", "E"), ("sections", "width")])

@@ -59,10 +59,9 @@ def test_sparse_path_agrees_with_the_dense_one(monkeypatch, dim, fixes, count):
         _solver(p, dim)
 
 
-def test_contact_is_rejected_because_it_is_not_implemented():
-    with pytest.raises(ValueError, match="structure.contact: .*not implemented by the "
-                                         "'asi_gauss' solver"):
-        _solver(cantilever(contact=True))
+def test_contact_is_accepted():
+    from structure_solver.contact.params import ContactParams
+    assert _solver(cantilever(contact=ContactParams(spacing=0.01))).params.contact is not None
 
 
 def test_check_input_runs_the_construction_checks():
