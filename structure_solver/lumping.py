@@ -25,9 +25,11 @@ from numba import njit
 
 
 @njit(cache=True)
-def _element_nodal_loads(f, x, element, xi, nodes, elements, out):
+def _element_nodal_loads(f, x, element, xi, nodes, elements, full_moment, out):
     """Nodal forces (eq 31, eq 32) and torques (eq 33, eq 34) of every element, accumulated
-    into out (n_elem, 2, 6), which is zeroed first."""
+    into out (n_elem, 2, 6), which is zeroed first.  ``full_moment``: the torque is
+    ``r_i x f_i`` including the axial component (contact forces, which must conserve angular
+    momentum); otherwise eq 33's ``r_i x (I - e e) f_i``."""
     out[...] = 0.0
     for i in range(xi.size):
         e = element[i]
@@ -50,7 +52,7 @@ def _element_nodal_loads(f, x, element, xi, nodes, elements, out):
         r1 -= re * ax1
         r2 -= re * ax2
         f0, f1, f2 = f[i, 0], f[i, 1], f[i, 2]
-        fe = f0 * ax0 + f1 * ax1 + f2 * ax2
+        fe = 0.0 if full_moment else f0 * ax0 + f1 * ax1 + f2 * ax2
         p0 = f0 - fe * ax0
         p1 = f1 - fe * ax1
         p2 = f2 - fe * ax2
@@ -81,12 +83,13 @@ def _pad3(a: np.ndarray) -> np.ndarray:
 
 
 def element_nodal_loads(forces, positions, element, xi, nodes_current, elements, dimension,
-                        out=None) -> np.ndarray:
+                        out=None, *, full_moment=False) -> np.ndarray:
     """(n_elem, 2, 6) nodal [Fx Fy Fz Mx My Mz] at ends A, B of every element (eqs 31-34).
 
     ``forces``, ``positions`` (n, dim) of the member particles; ``element`` (n,) element
     rows; ``xi`` (n,) their axial coordinates; ``nodes_current`` (n_nodes, 3) current node
     positions; ``elements`` (n_elem, 2) node rows.  ``out`` may be passed to reuse storage.
+    ``full_moment``: keep the moment of the axial force component too (see the kernel).
     """
     f = _pad3(forces)
     x = _pad3(positions)
@@ -98,7 +101,7 @@ def element_nodal_loads(forces, positions, element, xi, nodes_current, elements,
         out = np.zeros((elements.shape[0], 2, 6))
     _element_nodal_loads(f, x, np.ascontiguousarray(element, dtype=np.int64),
                          np.ascontiguousarray(xi, dtype=float),
-                         _pad3(nodes_current), elements, out)
+                         _pad3(nodes_current), elements, bool(full_moment), out)
     return out
 
 

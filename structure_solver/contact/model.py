@@ -123,7 +123,8 @@ class ContactModel:
         self._pass(1, x, v, m_star)
         p = self.particles.particles
         f = self._f.copy()
-        el = element_nodal_loads(f, lump_positions, p.element, p.xi, nodes_current, self._elements, 3)
+        el = element_nodal_loads(f, lump_positions, p.element, p.xi, nodes_current, self._elements,
+                                 3, full_moment=True)
         nodal = assemble_nodal_loads(el, self._elements, self.model.n_nodes)
         if self.dim == 2:
             nodal[:, 2:5] = 0.0

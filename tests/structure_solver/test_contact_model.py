@@ -37,13 +37,11 @@ def test_nodal_loads_carry_the_particle_forces():
     res = c.evaluate(x, v, m.nodes)
     assert res.stats.touching > 0
     assert np.allclose(res.nodal[:, :3].sum(axis=0), res.forces.sum(axis=0), rtol=1e-12)
-    # moment about the origin of the forces perpendicular to the axis (eq 33 drops the rest)
-    fp = res.forces.copy()
-    fp[:, 0] = 0.0
-    mz_particles = np.sum(x[:, 0] * fp[:, 1] - x[:, 1] * fp[:, 0])
-    nodal_p = res.nodal.copy()
-    nodal_p[:, 0] = 0.0
-    mz_nodes = np.sum(m.nodes[:, 0] * nodal_p[:, 1]) + nodal_p[:, 5].sum()
+    # moment about the origin, axial components included (full_moment: angular momentum)
+    f = res.forces
+    mz_particles = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0])
+    mz_nodes = np.sum(m.nodes[:, 0] * res.nodal[:, 1] - m.nodes[:, 1] * res.nodal[:, 0]) \
+        + res.nodal[:, 5].sum()
     assert mz_nodes == pytest.approx(mz_particles, rel=1e-10)
     assert res.stats.normal_force > 0.0 and res.stats.deepest_member == 1
 
