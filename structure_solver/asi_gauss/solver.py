@@ -245,7 +245,9 @@ class AsiGaussSolver(BeamSolver):
         a1 = np.zeros_like(s0.a)
 
         v0f, a0f = s0.v[f], s0.a[f]
-        ref0 = max(_norm(F_eff), _norm(old))
+        # the loads' own size, not only their sum: a body resting on a contact has
+        # ext + weight ~ 0 and its residual would be round-off relative to nothing
+        ref0 = max(_norm(F_eff), _norm(old), _norm(ext[f]), _norm(self._weight[f]))
         mode = self._plastic_mode(st)
 
         def evaluate(want_K, it):

@@ -59,9 +59,12 @@ def _closest_on_triangle(px, py, pz, a, b, c):
 
 def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, m_star,
                     k, zeta, mu, spacing, plane_p, plane_n, segs, tris,
-                    f, count, pen, fn_sum):
+                    f, tq, count, pen, fn_sum):
     """Per particle: the number of contacts (count), the largest overlap / spacing (pen), the
-    normal force it takes (fn_sum, pairs counted half) and, mode 1, its force f (law.py)."""
+    normal force it takes (fn_sum, pairs counted half) and, mode 1, its force f (law.py) and
+    the torque tq about its centre of the forces acting at the contact points (the pair's
+    midpoint, the wall's closest point): without it the friction of a pair, acting at the two
+    centres d apart, would be a couple that does not conserve angular momentum."""
     n = x.shape[0]
     r = 0.5 * spacing
     zr = 1 if dim == 3 else 0
@@ -70,6 +73,9 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, 
         f0 = 0.0
         f1 = 0.0
         f2 = 0.0
+        u0 = 0.0
+        u1 = 0.0
+        u2 = 0.0
         nc = 0
         worst = 0.0
         fsum = 0.0
@@ -110,6 +116,10 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, 
                         f0 += g0
                         f1 += g1
                         f2 += g2
+                        h = -0.5 * d                   # lever arm h n to the midpoint
+                        u0 += h * (n1 * g2 - n2 * g1)
+                        u1 += h * (n2 * g0 - n0 * g2)
+                        u2 += h * (n0 * g1 - n1 * g0)
                         fsum += 0.5 * fn
         for w in range(plane_p.shape[0] + segs.shape[0] + tris.shape[0]):
             if w < plane_p.shape[0]:
@@ -146,6 +156,9 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, 
             f0 += g0
             f1 += g1
             f2 += g2
+            u0 -= dist * (n1 * g2 - n2 * g1)           # lever arm -dist n to the wall
+            u1 -= dist * (n2 * g0 - n0 * g2)
+            u2 -= dist * (n0 * g1 - n1 * g0)
             fsum += fn
         count[i] = nc
         pen[i] = worst
@@ -153,6 +166,9 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, 
         f[i, 0] = f0
         f[i, 1] = f1
         f[i, 2] = f2
+        tq[i, 0] = u0
+        tq[i, 1] = u1
+        tq[i, 2] = u2
 
 
 @njit(cache=True)
@@ -176,9 +192,9 @@ _forces_par, _forces_ser = parallel_and_serial(_contact_forces)
 
 
 def contact_forces(mode, x, v, grid, dim, member, joined, m_star, k, zeta, mu, spacing, walls,
-                   f, count, pen, fn_sum):
+                   f, tq, count, pen, fn_sum):
     """``_contact_forces`` on the particles binned in ``grid`` (parallel for large sets)."""
     kernel = _forces_par if x.shape[0] >= PARALLEL_MIN_PARTICLES else _forces_ser
     kernel(mode, x, v, grid.cell, grid.starts, grid.order, grid.mask, dim, member, joined,
            m_star, k, zeta, mu, spacing, walls.plane_point, walls.plane_normal, walls.segments,
-           walls.triangles, f, count, pen, fn_sum)
+           walls.triangles, f, tq, count, pen, fn_sum)

@@ -39,6 +39,7 @@ class ContactStats:
 class ContactResult:
     nodal: np.ndarray          # (n_nodes, 6) [Fx Fy Fz Mx My Mz] by eqs 31-34
     forces: np.ndarray         # (n, 3) force on each contact particle
+    torques: np.ndarray        # (n, 3) their moment about its centre (contact points)
     stats: ContactStats
 
 
@@ -82,6 +83,7 @@ class ContactModel:
         n = self.particles.n
         self.grid = CellGrid(n, spacing)
         self._f = np.zeros((n, 3))
+        self._tq = np.zeros((n, 3))
         self._count = np.zeros(n, dtype=np.int64)
         self._pen = np.zeros(n)
         self._fn = np.zeros(n)
@@ -103,7 +105,8 @@ class ContactModel:
     def _pass(self, mode, x, v, m_star):
         contact_forces(mode, x, v, self.grid, self.dim, self.particles.member_index,
                        self.joined, m_star, self.stiffness, self.zeta, self.params.friction,
-                       self.spacing, self.walls, self._f, self._count, self._pen, self._fn)
+                       self.spacing, self.walls, self._f, self._tq, self._count, self._pen,
+                       self._fn)
 
     def evaluate(self, positions, velocities, nodes_current) -> ContactResult:
         """Contact forces at particle ``positions`` (n, 3) moving at ``velocities`` (n, 3),
@@ -126,6 +129,9 @@ class ContactModel:
         el = element_nodal_loads(f, lump_positions, p.element, p.xi, nodes_current, self._elements,
                                  3, full_moment=True)
         nodal = assemble_nodal_loads(el, self._elements, self.model.n_nodes)
+        ends = self._elements[p.element]               # particle torques by N1, N2 (eq 24-25)
+        np.add.at(nodal[:, 3:], ends[:, 0], 0.5 * (1.0 - p.xi)[:, None] * self._tq)
+        np.add.at(nodal[:, 3:], ends[:, 1], 0.5 * (1.0 + p.xi)[:, None] * self._tq)
         if self.dim == 2:
             nodal[:, 2:5] = 0.0
         member_force = np.stack([np.bincount(self.particles.member_index, weights=f[:, c],
@@ -137,4 +143,4 @@ class ContactModel:
                              max_penetration=worst, normal_force=float(self._fn.sum()),
                              member_force=member_force,
                              deepest_member=int(p.member[i]) if worst > 0.0 else -1)
-        return ContactResult(nodal=nodal, forces=f, stats=stats)
+        return ContactResult(nodal=nodal, forces=f, torques=self._tq.copy(), stats=stats)

@@ -39,7 +39,7 @@ def test_nodal_loads_carry_the_particle_forces():
     assert np.allclose(res.nodal[:, :3].sum(axis=0), res.forces.sum(axis=0), rtol=1e-12)
     # moment about the origin, axial components included (full_moment: angular momentum)
     f = res.forces
-    mz_particles = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0])
+    mz_particles = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]) + res.torques[:, 2].sum()
     mz_nodes = np.sum(m.nodes[:, 0] * res.nodal[:, 1] - m.nodes[:, 1] * res.nodal[:, 0]) \
         + res.nodal[:, 5].sum()
     assert mz_nodes == pytest.approx(mz_particles, rel=1e-10)
