@@ -75,9 +75,6 @@ class AsiGaussSolver(BeamSolver):
     def __init__(self, *, params, dimension: int, gravity, dt: float):
         super().__init__(params=params, dimension=dimension, gravity=gravity, dt=dt)
         p = params
-        if p.contact:
-            raise ValueError("structure.contact: particle-based member contact is not "
-                             "implemented by the 'asi_gauss' solver; set contact = false")
         m = build_frame_model(p, dimension)
         self.model = m
         self.nodes, self.elements, self.element_member = m.nodes, m.elements, m.element_member
@@ -253,7 +250,9 @@ class AsiGaussSolver(BeamSolver):
         a1 = np.zeros_like(s0.a)
 
         v0f, a0f = s0.v[f], s0.a[f]
-        ref0 = max(_norm(F_eff), _norm(old))
+        # the loads' own size, not only their sum: a body resting on a contact has
+        # ext + weight ~ 0 and its residual would be round-off relative to nothing
+        ref0 = max(_norm(F_eff), _norm(old), _norm(ext[f]), _norm(self._weight[f]))
         mode = self._plastic_mode(st)
 
         def evaluate(want_K, it):

@@ -106,8 +106,9 @@ class OpenSeesSolver(BeamSolver):
             raise ValueError("structure.fracture: not supported by the opensees solver; set "
                              "fracture = false or use solver = 'asi_gauss'")
         if params.contact:
-            raise ValueError("structure.contact: particle-based member contact is not "
-                             "implemented by the 'opensees' solver; set contact = false")
+            raise ValueError("structure.contact: particle-based member contact is not run by "
+                             "the 'opensees' solver; remove [structure.contact] (or set "
+                             "contact = false) or use solver = 'asi_gauss'")
         if params.bodies:
             raise ValueError("structure.bodies: free bodies are not supported by the "
                              "'opensees' solver; use solver = 'asi_gauss'")
