@@ -21,6 +21,10 @@ the previous call interpolated by N1, N2 (eqs 24-25),
 with ``R`` the exact (Rodrigues) rotation of the incremental rotation vector; for small
 increments ``R ~ P`` of eq 27, and a rigid rotation stays rigid at any angle.  Velocities
 ``v_i = v(xi) + omega(xi) x r_i``.  2D scenes keep three components; callers slice ``[:, :2]``.
+
+A fractured element (``update(..., broken=)``) no longer interpolates: each of its particles
+moves rigidly with the end node on its side (``xi < 0``: node A, else B), so the parts
+separate at the fracture and keep their own particles (METHOD.md section 2, fracture).
 """
 from __future__ import annotations
 
@@ -115,37 +119,76 @@ def generate_member_particles(model: FrameModel, dx: float, *, members=None) -> 
 PARALLEL_MIN_PARTICLES = 20000
 
 
+@njit(cache=True, inline="always")
+def _interpolated_particle(i, e, xi, elements, d_inc, vel, offset, x, du_out, v_out):
+    """Particle i of intact element e: eq 29 (N1, N2 of eqs 24-25), velocity, eq 28."""
+    na = elements[e, 0]
+    nb = elements[e, 1]
+    n1 = 0.5 * (1.0 - xi)
+    n2 = 0.5 * (1.0 + xi)
+    w0 = n1 * d_inc[na, 3] + n2 * d_inc[nb, 3]
+    w1 = n1 * d_inc[na, 4] + n2 * d_inc[nb, 4]
+    w2 = n1 * d_inc[na, 5] + n2 * d_inc[nb, 5]
+    r0, r1, r2 = offset[i, 0], offset[i, 1], offset[i, 2]
+    q0, q1, q2 = rotate_vector(w0, w1, w2, r0, r1, r2)
+    du_out[i, 0] = n1 * d_inc[na, 0] + n2 * d_inc[nb, 0] + q0 - r0
+    du_out[i, 1] = n1 * d_inc[na, 1] + n2 * d_inc[nb, 1] + q1 - r1
+    du_out[i, 2] = n1 * d_inc[na, 2] + n2 * d_inc[nb, 2] + q2 - r2
+    offset[i, 0] = q0
+    offset[i, 1] = q1
+    offset[i, 2] = q2
+    o0 = n1 * vel[na, 3] + n2 * vel[nb, 3]
+    o1 = n1 * vel[na, 4] + n2 * vel[nb, 4]
+    o2 = n1 * vel[na, 5] + n2 * vel[nb, 5]
+    v_out[i, 0] = n1 * vel[na, 0] + n2 * vel[nb, 0] + o1 * q2 - o2 * q1
+    v_out[i, 1] = n1 * vel[na, 1] + n2 * vel[nb, 1] + o2 * q0 - o0 * q2
+    v_out[i, 2] = n1 * vel[na, 2] + n2 * vel[nb, 2] + o0 * q1 - o1 * q0
+    for c in range(3):
+        x[i, c] += du_out[i, c]
+
+
+@njit(cache=True, inline="always")
+def _rigid_particle(i, n, d_inc, vel, offset, x, du_out, v_out):
+    """Particle i carried rigidly by node n (a broken element's side): its lever arm from
+    the node (``offset[i]``) turned by the node's exact incremental rotation, plus the
+    node's translation increment; v = v_n + omega_n x r."""
+    r0, r1, r2 = offset[i, 0], offset[i, 1], offset[i, 2]
+    q0, q1, q2 = rotate_vector(d_inc[n, 3], d_inc[n, 4], d_inc[n, 5], r0, r1, r2)
+    du_out[i, 0] = d_inc[n, 0] + q0 - r0
+    du_out[i, 1] = d_inc[n, 1] + q1 - r1
+    du_out[i, 2] = d_inc[n, 2] + q2 - r2
+    offset[i, 0] = q0
+    offset[i, 1] = q1
+    offset[i, 2] = q2
+    v_out[i, 0] = vel[n, 0] + vel[n, 4] * q2 - vel[n, 5] * q1
+    v_out[i, 1] = vel[n, 1] + vel[n, 5] * q0 - vel[n, 3] * q2
+    v_out[i, 2] = vel[n, 2] + vel[n, 3] * q1 - vel[n, 4] * q0
+    for c in range(3):
+        x[i, c] += du_out[i, c]
+
+
 def _member_particle_motion(element, xi, elements, d_inc, vel, offset, x, du_out, v_out):
     """Particle increments du_i (eq 29, N1 and N2 of eq 24, eq 25) and velocities from the
     nodal increments; x_i += du_i (eq 28); updates offset, x."""
     for i in prange(xi.size):
-        e = element[i]
-        na = elements[e, 0]
-        nb = elements[e, 1]
-        n1 = 0.5 * (1.0 - xi[i])
-        n2 = 0.5 * (1.0 + xi[i])
-        w0 = n1 * d_inc[na, 3] + n2 * d_inc[nb, 3]
-        w1 = n1 * d_inc[na, 4] + n2 * d_inc[nb, 4]
-        w2 = n1 * d_inc[na, 5] + n2 * d_inc[nb, 5]
-        r0, r1, r2 = offset[i, 0], offset[i, 1], offset[i, 2]
-        q0, q1, q2 = rotate_vector(w0, w1, w2, r0, r1, r2)
-        du_out[i, 0] = n1 * d_inc[na, 0] + n2 * d_inc[nb, 0] + q0 - r0
-        du_out[i, 1] = n1 * d_inc[na, 1] + n2 * d_inc[nb, 1] + q1 - r1
-        du_out[i, 2] = n1 * d_inc[na, 2] + n2 * d_inc[nb, 2] + q2 - r2
-        offset[i, 0] = q0
-        offset[i, 1] = q1
-        offset[i, 2] = q2
-        o0 = n1 * vel[na, 3] + n2 * vel[nb, 3]
-        o1 = n1 * vel[na, 4] + n2 * vel[nb, 4]
-        o2 = n1 * vel[na, 5] + n2 * vel[nb, 5]
-        v_out[i, 0] = n1 * vel[na, 0] + n2 * vel[nb, 0] + o1 * q2 - o2 * q1
-        v_out[i, 1] = n1 * vel[na, 1] + n2 * vel[nb, 1] + o2 * q0 - o0 * q2
-        v_out[i, 2] = n1 * vel[na, 2] + n2 * vel[nb, 2] + o0 * q1 - o1 * q0
-        for c in range(3):
-            x[i, c] += du_out[i, c]
+        _interpolated_particle(i, element[i], xi[i], elements, d_inc, vel, offset, x, du_out,
+                               v_out)
+
+
+def _broken_particle_motion(element, xi, follow, elements, d_inc, vel, offset, x, du_out,
+                            v_out):
+    """As ``_member_particle_motion``, but a particle with ``follow[i] >= 0`` (of a broken
+    element) moves rigidly with node row ``follow[i]`` (``_rigid_particle``)."""
+    for i in prange(xi.size):
+        if follow[i] >= 0:
+            _rigid_particle(i, follow[i], d_inc, vel, offset, x, du_out, v_out)
+        else:
+            _interpolated_particle(i, element[i], xi[i], elements, d_inc, vel, offset, x,
+                                   du_out, v_out)
 
 
 _motion_par, _motion_ser = parallel_and_serial(_member_particle_motion)
+_broken_par, _broken_ser = parallel_and_serial(_broken_particle_motion)
 
 
 def member_particle_motion(element, xi, elements, d_inc, vel, offset, x, du_out, v_out):
@@ -177,34 +220,80 @@ class MemberKinematics:
         self._du = np.zeros((n, 3))
         self._v = np.zeros((n, 3))
         self._inc = np.zeros((self.n_nodes, 6))
+        self._nodes0 = np.zeros((self.n_nodes, 3))
+        self._nodes0[:, :model.nodes.shape[1]] = model.nodes
         self.reset()
 
     def reset(self) -> None:
-        """Back to the reference configuration (zero displacement)."""
+        """Back to the reference configuration (zero displacement, no broken element)."""
         self._offset = np.array(self.particles.offset0, dtype=float, order="C")
         self._x = np.array(self.particles.x0, dtype=float, order="C")
         self._last = np.zeros((self.n_nodes, 6))
+        self._broken = np.zeros(self.elements.shape[0], dtype=bool)
+        self._follow = np.full(self.particles.n, -1, dtype=np.int64)
 
-    def update(self, displacements, velocities):
+    def update(self, displacements, velocities, broken=None):
         """Nodal TOTAL displacements/rotations and velocities (n_nodes, 6) ->
         (du (n, 3) particle increments since the last call, v (n, 3)).  The returned arrays
-        are reused by the next call."""
+        are reused by the next call.
+
+        ``broken`` (n_elem,) bool, optional: the fractured elements.  From the call where an
+        element is first broken, each of its particles moves rigidly with the end node on its
+        side (``xi < 0``: node A, else node B): its lever arm from that node (taken at the
+        previous call's configuration) turns by the node's exact incremental rotation and
+        the node's translation increment is added, so the two parts separate and neither
+        is stretched.  None or all False: eqs 28-29 for every particle."""
         d = np.asarray(displacements, dtype=float)
         if d.shape != (self.n_nodes, 6):
             raise ValueError(f"displacements: expected shape {(self.n_nodes, 6)}, got {d.shape}")
+        if broken is not None:
+            self._mark_broken(broken)
         np.subtract(d, self._last, out=self._inc)
         if self.rotations == "vector":
             self._inc[:, 3:] = incremental_rotation(self._last[:, 3:], d[:, 3:])
         self._last[...] = d
         vel = np.ascontiguousarray(velocities, dtype=float)
-        member_particle_motion(self.particles.element, self.particles.xi, self.elements,
-                               self._inc, vel, self._offset, self._x, self._du, self._v)
+        p = self.particles
+        if self._broken.any():
+            kernel = _broken_par if p.n >= PARALLEL_MIN_PARTICLES else _broken_ser
+            kernel(p.element, p.xi, self._follow, self.elements, self._inc, vel, self._offset,
+                   self._x, self._du, self._v)
+        else:
+            member_particle_motion(p.element, p.xi, self.elements, self._inc, vel,
+                                   self._offset, self._x, self._du, self._v)
         return self._du, self._v
+
+    def _mark_broken(self, broken) -> None:
+        """Hand the particles of newly broken elements to the end node on their side; their
+        offsets become lever arms from that node at the last configuration."""
+        b = np.asarray(broken, dtype=bool)
+        if b.shape != self._broken.shape:
+            raise ValueError(f"broken: expected shape {self._broken.shape}, got {b.shape}")
+        if np.any(self._broken & ~b):
+            raise ValueError("broken: an element fractured earlier is intact again; "
+                             "fracture is for good (call reset() to start over)")
+        new = b & ~self._broken
+        if not new.any():
+            return
+        p = self.particles
+        idx = np.flatnonzero(new[p.element])
+        side = np.where(p.xi[idx] < 0.0, 0, 1)
+        node = self.elements[p.element[idx], side]
+        self._follow[idx] = node
+        self._offset[idx] = self._x[idx] - (self._nodes0[node] + self._last[node, :3])
+        self._broken |= new
+
+    @property
+    def follow(self) -> np.ndarray:
+        """(n,) node row that carries each particle of a broken element rigidly, -1 for the
+        particles moved by eqs 28-29."""
+        return self._follow.copy()
 
     def positions(self) -> np.ndarray:
         """(n, 3) current positions."""
         return self._x.copy()
 
     def offsets(self) -> np.ndarray:
-        """(n, 3) current offsets r_i from the section centre."""
+        """(n, 3) current offsets r_i from the section centre (for a particle of a broken
+        element: its lever arm from the node that carries it, ``follow``)."""
         return self._offset.copy()
