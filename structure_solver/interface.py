@@ -22,6 +22,10 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
 * ``element_axial_strain()`` : ``(n_elem,)`` engineering axial strain of each element's
   chord, used by the member particles' volume renormalisation (eq 39).
 * ``element_frames()`` : ``(n_elem, 3, 3)`` current element triads, rows = local x, y, z.
+* ``element_broken()`` (optional) : ``(n_elem,)`` bool, the elements fractured so far (for
+  good).  The structure process then moves each side of a broken element's member particles
+  with its end node, reassigns their fluid loads to an intact element at that node and sends
+  the element's strain as 0.  Default: none broken, so a solver without fracture needs nothing.
 * ``reset()`` : back to the initial state.
 * ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
   input checks, run by the scene loader before any process starts; raises
@@ -120,6 +124,10 @@ class BeamSolver(abc.ABC):
     def state_fields(self) -> dict[str, np.ndarray]:
         """Extra per-element fields for output (e.g. hinge states); optional."""
         return {}
+
+    def element_broken(self) -> np.ndarray:
+        """(n_elem,) bool: the elements fractured so far; optional, default none."""
+        return np.zeros(self.model.n_elements, dtype=bool)
 
 
 _REGISTRY: dict[str, str] = {

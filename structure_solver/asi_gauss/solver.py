@@ -292,6 +292,10 @@ class AsiGaussSolver(BeamSolver):
     def element_frames(self) -> np.ndarray:
         return self._state.frames.copy()
 
+    def element_broken(self) -> np.ndarray:
+        """(ne,) bool: fractured elements of the current state (``hinges.apply_events``)."""
+        return self._state.broken.copy()
+
     def commit(self) -> None:
         self._saved = self._state.copy()
 

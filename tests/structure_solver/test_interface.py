@@ -45,3 +45,18 @@ def test_asi_gauss_exposes_the_model_it_runs():
     s = solver_class("asi_gauss")(params=p, dimension=2, gravity=(0.0, -9.81), dt=1e-3)
     assert s.model.n_nodes == s.nodes.shape[0] == 5
     assert s.model.nodes is s.nodes and s.model.elements is s.elements
+
+
+def test_element_broken_defaults_to_none_and_asi_gauss_reports_its_fractures():
+    p = cantilever(subsets=2, dimension=3)
+    s = _NoModel(params=p, dimension=3, gravity=(0.0, 0.0, -9.81), dt=1e-3)
+    b = s.element_broken()
+    assert b.dtype == bool and b.shape == (4,) and not b.any()
+    # a tip load whose support moment strains the extreme fibre beyond fracture_strain
+    p = cantilever(length=1.0, width=0.1, subsets=1, tip_load=2.0e4, fracture=True,
+                   fracture_strain=1e-4)
+    a = solver_class("asi_gauss")(params=p, dimension=2, gravity=(0.0, 0.0), dt=1e-3)
+    assert a.element_broken().tolist() == [False, False]
+    a.static(1.0, steps=10)
+    assert a.element_broken().tolist() == [True, False]
+    assert a.element_broken().tolist() == a.state_fields()["fractured"].astype(bool).tolist()
