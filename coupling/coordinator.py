@@ -97,6 +97,7 @@ class Coordinator:
         self.meta: dict = {}
         self.setup_reports: dict = {}
         self.reports: dict = {}
+        self.events: list[dict] = []   # fractures and first hinges (structure_6 replies)
         self.step = 0
         self.last_progress = 0.0
         # where the step time goes (summary["coupling"]): the wall window of the measured
@@ -182,6 +183,9 @@ class Coordinator:
             values[which].update(got)
         if rep.body.get("report"):
             self.reports[job.phase] = rep.body["report"]
+        if rep.body.get("events"):
+            self.events.extend(rep.body["events"])
+            self.out.write_events(rep.body["events"])
         if job.step > 1 or self.scene.n_steps == 1:  # step 1 carries one-time costs (JIT)
             if self.window is None:
                 self.window = [job.w0, w1]
@@ -367,6 +371,7 @@ class Coordinator:
             "meta": {p: {k: v for k, v in m.items() if k != "static"} for p, m in self.meta.items()},
             "setup": self.setup_reports,
             "reports": self.reports,
+            "events": self.events,
             "coupling": self.coupling_summary(),
         }
 

@@ -9,6 +9,7 @@ HDF5 layout (``results.h5``)::
                            element_strain, elements (connectivity)  (attrs: time, step)
     /monitors/time, /monitors/step, /monitors/<name>   time series (1D, growing)
     /trace                 phase trace: step, phase, process, start, end (wall seconds)
+    /structure/events      fractures and first hinges: kind, time, step, element, member, end
 
 Every dataset carries a ``units`` attribute (``FIELD_UNITS``, ``MONITOR_UNITS``); one unit per
 column, comma separated, where the columns differ ("m, m, m, rad, rad, rad").
@@ -50,7 +51,7 @@ FIELD_UNITS = {
                   "element_integration_point": "1", "element_fractured": "1",
                   # asi_gauss: (N, Qy, Qz, Mx, My, Mz), local axes
                   "element_section_forces": "N, N, N, N m, N m, N m",
-                  "element_end_yield_function": "1",
+                  "element_end_yield_function": "1", "element_fibre_strain": "1",
                   # opensees: N, Mz_A, Mz_B, My_A, My_B, T
                   "element_basic_force": "N, N m, N m, N m, N m, N m"},
 }
@@ -164,6 +165,18 @@ class RunOutput:
         self._append(g["step"], [r[1] for r in rows])
         for k, name in enumerate(self._monitor_names):
             self._append(g[name], [r[2][k] for r in rows])
+        self.f.flush()
+
+    def write_events(self, events):
+        """Append structure events (fracture / first hinge dicts) to ``/structure/events``."""
+        g = self.f.require_group("structure/events")
+        for name, dt, unit in (("kind", _STR, "1"), ("time", "f8", "s"), ("step", "i8", "1"),
+                               ("element", "i8", "1"), ("member", "i8", "1"),
+                               ("end", _STR, "1")):
+            if name not in g:
+                g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(64,))
+                g[name].attrs["units"] = unit
+            self._append(g[name], [e[name] for e in events])
         self.f.flush()
 
     def write_trace(self, rows):

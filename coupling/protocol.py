@@ -33,12 +33,18 @@ Message types (``type``) and bodies:
                 (coupled; coupling/coordinator.py), ``fluid_1_4`` (fluid only), ``output``;
                 reply ``ack``: ``{"wall": seconds, "monitors": {name: value}, "report": {...},
                 "timing": {part: seconds}}``; the ``output`` reply carries
-                ``fields: {name: array}``.
+                ``fields: {name: array}``; a ``structure_6`` reply may carry ``events``: a
+                list of ``{"kind": "fracture" | "hinge", "time", "step", "element",
+                "member", "end": "" | "A" | "B"}`` that happened in the step.
 ``stop``        (query -> participant) body ``{"status": "ok" | "error", "reason"}``.
 ``loads``       (pub, fluid -> structure) body ``{"element_loads": (n_elem, 2, 6)}``:
                 forces and torques on both nodes of every element (eqs 31-34).
 ``motion``      (pub, structure -> fluid) body ``{"du": (n_p, dim), "velocity": (n_p, dim),
-                "element_strain": (n_elem,), "nodes": (n_nodes, 3)}``.
+                "element_strain": (n_elem,), "nodes": (n_nodes, 3)}``; optional
+                ``"lumping_map": {"element": (n_p,) int, "xi": (n_p,)}`` in a step where the
+                set of fractured elements changed: the fluid lumps the particle forces with
+                it from then on (eqs 31-34; ``structure_solver.broken_elements``).  A broken
+                element's ``element_strain`` is 0.
 ``error``       (query reply error) body ``{"reason": str}``.
 """
 from __future__ import annotations

@@ -10,7 +10,9 @@ Phases of a coupled scene (coupling/coordinator.py):
 ``fluid_apply_1_5``  first apply the structure's motion of the previous step (below), then
                      as ``fluid_1_5``
 ``fluid_apply``      apply the structure's motion of this step: move the solid particles
-                     (eq 28) and correct their volumes (eqs 35-39)
+                     (eq 28) and correct their volumes (eqs 35-39); a motion message with
+                     ``lumping_map`` (after a fracture) replaces the per-particle (element,
+                     xi) that eqs 31-34 lump with
 
 The monitors a phase is asked for are evaluated right after its apply (the state at the end
 of the step they belong to).  A fluid-only scene has ``fluid_1_4`` (the whole step).  Every
@@ -190,6 +192,9 @@ class FluidAdapter:
         c1 = time.perf_counter()
         b = msg.body
         self.nodes = np.array(b["nodes"], dtype=float)
+        if "lumping_map" in b:       # the structure's map after a fracture (eqs 31-34)
+            self.element = np.array(b["lumping_map"]["element"], dtype=np.int64)
+            self.xi = np.array(b["lumping_map"]["xi"], dtype=float)
         self.solver.move_solids(b["du"], b["velocity"], b["element_strain"],
                                 self.scene.coupling.volume_correction)
         self.applied = step

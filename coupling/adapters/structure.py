@@ -5,6 +5,15 @@ the beam solver (sub-stepping when ``[structure] dt`` divides the scene dt), mov
 particles (eq 28, eq 29) and publish their displacement increments, velocities and the element
 axial strains.  The member particles' static description goes to the fluid once, in the
 handshake metadata.
+
+Fracture and plastic hinges (``BeamSolver.element_broken``, ``state_fields()["hinge"]``):
+each side of a broken element's particles moves rigidly with its end node
+(``MemberKinematics.update(broken=)``); in the step where the set of broken elements changes,
+the motion message carries the new lumping map of every particle (``lumping_map``:
+``structure_solver.broken_elements``), and a broken element's strain is sent as 0.  Each
+fracture and each element's first hinge is one log line and one event (time, step, element,
+member, end) in the phase reply's ``events``, which the coordinator writes to summary.json
+``events`` and ``/structure/events``.
 """
 from __future__ import annotations
 
@@ -12,6 +21,7 @@ import time
 
 import numpy as np
 
+from structure_solver.broken_elements import lumping_map, sent_strain
 from structure_solver.interface import solver_class
 from structure_solver.member_particles import MemberKinematics, generate_member_particles
 from structure_solver.params import DOFS
@@ -47,6 +57,9 @@ class StructureAdapter:
         self.nodal = np.zeros((self.n_nodes, 6))
         self.newton_iterations = 0
         self._strain_warned = False
+        ne = int(self.model.n_elements)
+        self._broken = np.zeros(ne, dtype=bool)     # fractured elements seen so far
+        self._hinged = np.zeros(ne, dtype=bool)     # elements whose first hinge was logged
         if self.coupled:
             wet = [m.id for m in params.members if m.particles]
             self.particles = generate_member_particles(self.model, scene.fluid.dx, members=wet)
@@ -82,7 +95,8 @@ class StructureAdapter:
 
     def _check_strain(self, step, t):
         """Say once if an element leaves the small-strain range (STRAIN_WARNING)."""
-        eps = np.abs(self.solver.element_axial_strain())
+        eps = sent_strain(np.abs(self.solver.element_axial_strain()),
+                          self.solver.element_broken())     # a broken chord is no strain
         if eps.size and eps.max() > STRAIN_WARNING:
             e = int(np.argmax(eps))
             member = int(self.model.element_member[e])
@@ -108,21 +122,34 @@ class StructureAdapter:
             c0 = time.perf_counter()
             self._advance(step, t)
             timing["structure_step"] = time.perf_counter() - c0
+            broken = np.asarray(self.solver.element_broken(), dtype=bool)
+            events = self._events(step, t, broken)
             if self.coupled:
                 c0 = time.perf_counter()
                 disp = self.solver.displacements()
-                du, v = self.kin.update(disp, self.solver.velocities())  # eq 28, eq 29
+                du, v = self.kin.update(disp, self.solver.velocities(), broken)  # eq 28, 29
                 d = self.dim
+                nodes = self.model.nodes + disp[:, :3]
                 body = {"du": du[:, :d], "velocity": v[:, :d],
-                        "element_strain": self.solver.element_axial_strain(),
-                        "nodes": self.model.nodes + disp[:, :3]}
+                        "element_strain": sent_strain(self.solver.element_axial_strain(),
+                                                      broken),
+                        "nodes": nodes}
+                if np.any(broken != self._broken):
+                    p = self.particles
+                    lm = lumping_map(p.element, p.xi, self.kin.positions(), self.model.nodes,
+                                     nodes, self.model.elements, broken)
+                    body["lumping_map"] = {"element": lm.element, "xi": lm.xi}
                 c1 = time.perf_counter()
                 self.tr.publish(self.pub, Message(type="motion", src=self.name, step=step, t=t,
                                                   body=body))
                 timing["mapping"] += c1 - c0
                 timing["exchange"] += time.perf_counter() - c1
-            return {"monitors": {m: self.monitor(m) for m in monitors},
-                    "report": {"newton_iterations": self.newton_iterations}, "timing": timing}
+            self._broken = broken
+            reply = {"monitors": {m: self.monitor(m) for m in monitors},
+                     "report": {"newton_iterations": self.newton_iterations}, "timing": timing}
+            if events:
+                reply["events"] = events
+            return reply
         if name == "output":
             disp = self.solver.displacements()
             fields = {"nodes": self.model.nodes + disp[:, :3], "displacement": disp,
@@ -131,6 +158,27 @@ class StructureAdapter:
             fields.update({f"element_{k}": v for k, v in self.solver.state_fields().items()})
             return {"fields": fields}
         raise ValueError(f"structure process has no phase {name!r}")
+
+    def _events(self, step, t, broken):
+        """New fractures and first hinges of this step: a log line and a dict each."""
+        events = []
+        hinge = (self.solver.state_fields().get("hinge") if self.scene.structure.plasticity
+                 else None)
+        new_hinge = np.zeros_like(self._hinged)
+        if hinge is not None:
+            new_hinge = (np.asarray(hinge) != 0) & ~self._hinged
+            self._hinged |= new_hinge
+        found = [("hinge", int(e)) for e in np.flatnonzero(new_hinge)]
+        found += [("fracture", int(e)) for e in np.flatnonzero(broken & ~self._broken)]
+        for kind, e in found:
+            member = int(self.model.element_member[e])
+            end = ("A" if hinge[e] < 0 else "B") if kind == "hinge" else ""
+            events.append({"kind": kind, "time": float(t), "step": int(step), "element": e,
+                           "member": member, "end": end})
+            what = f"first plastic hinge at end {end}" if end else "fractures"
+            print(f"event: t = {t:.6g} s (step {step}): element {e} of member {member} {what}",
+                  flush=True)
+        return events
 
     def monitor(self, name):
         m = next(m for m in self.scene.output.monitors if m.name == name)

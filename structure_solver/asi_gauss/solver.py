@@ -325,12 +325,25 @@ class AsiGaussSolver(BeamSolver):
         return np.where(np.isfinite(a), a, 0.0)
 
     def state_fields(self) -> dict[str, np.ndarray]:
+        """Per element: hinge, integration point, fractured, section forces, end yield
+        function; with fracture on also the fibre strain of the fracture criterion."""
         st = self._state
-        return {"hinge": st.hinge.copy(), "integration_point": st.s.copy(),
-                "fractured": st.broken.astype(np.int8),
-                "section_forces": st.sigma.copy(),
-                "end_yield_function": end_yield(st.sigma, st.s, self._L0, self._sig0)
-                if self._plastic else np.full((len(st.s), 2), np.nan)}
+        fields = {"hinge": st.hinge.copy(), "integration_point": st.s.copy(),
+                  "fractured": st.broken.astype(np.int8),
+                  "section_forces": st.sigma.copy(),
+                  "end_yield_function": end_yield(st.sigma, st.s, self._L0, self._sig0)
+                  if self._plastic else np.full((len(st.s), 2), np.nan)}
+        if self._fracture:
+            fields["fibre_strain"] = self._fibre_strain(st)
+        return fields
+
+    def _fibre_strain(self, st: FrameState) -> np.ndarray:
+        """(ne,) extreme-fibre strain at the integration point, the measure that fracture
+        compares with ``fracture_strain`` (``hinges``): generalised strains D^-1 sigma + eps_p."""
+        eps = st.sigma / self._D + st.eps_p
+        m = self.model
+        return (np.abs(eps[:, 0]) + np.abs(eps[:, 4]) * 0.5 * m.width_z
+                + np.abs(eps[:, 5]) * 0.5 * m.width_y)
 
     # ---------------------------------------------------------------- extras
     def set_initial_velocity(self, velocity: np.ndarray) -> None:
