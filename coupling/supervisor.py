@@ -192,7 +192,7 @@ class Supervisor:
                 continue
             proc.tail.append(line)
             self._emit(f"[{proc.name}] {line}", show=not self.quiet or "ERROR" in line
-                       or line.startswith("warning:"))
+                       or line.startswith(("warning:", "event:")))
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self, name: str, argv: list[str], env: dict | None = None):
