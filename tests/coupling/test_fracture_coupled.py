@@ -154,3 +154,70 @@ def test_the_base_moment_stays_at_mp_while_the_hinge_turns(plastic):
     assert f"element 0 of member 1 first plastic hinge at end A" in log
     assert np.isfinite(st["nodes"]).all()
     assert cols["inside"].max() == 0.0
+
+
+class _Wire:
+    """Transport stand-in: hands the adapter fixed loads and keeps what it publishes."""
+
+    class keys:
+        motion, loads = "motion", "loads"
+
+    def __init__(self, loads):
+        self.loads, self.sent = loads, []
+
+    def publisher(self, key):
+        return key
+
+    subscriber = publisher
+
+    def receive(self, sub, **kw):
+        from coupling.protocol import Message
+        return Message(type="loads", src="fluid", step=kw["step"], t=0.0,
+                       body={"element_loads": self.loads})
+
+    def publish(self, pub, msg):
+        self.sent.append(msg)
+
+
+def test_the_motion_message_carries_the_new_lumping_map_once(capsys):
+    # the structure process alone, fed a growing tip force on the fracture column: the step of
+    # the fracture sends lumping_map (each side of the broken element on its neighbour, xi
+    # beyond +-1, or at xi = +-1 on a node without one), later steps do not; its strain is
+    # sent as 0 from that step
+    from coupling.adapters.structure import StructureAdapter
+    scene = load_scene(SCENES / "fracture_column_2d.toml")
+    ne = 4
+    loads = np.zeros((ne, 2, 6))
+    wire = _Wire(loads)
+    a = StructureAdapter(scene, wire)
+    p = a.particles
+    replies = []
+    for step in range(1, 40):
+        loads[3, 1, 0] = 40.0 * step            # at the top node (end B of the last element)
+        replies.append(a.phase("structure_6", step, step * scene.dt, []))
+        if any(r.get("events") for r in replies):
+            break
+    for extra in (step + 1, step + 2):
+        replies.append(a.phase("structure_6", extra, extra * scene.dt, []))
+    with_map = [m for m in wire.sent if "lumping_map" in m.body]
+    assert len(with_map) == 1 and with_map[0].step == step
+    lm = with_map[0].body["lumping_map"]
+    e = replies[step - 1]["events"][0]["element"]     # a column: element rows 0..3 upward
+    a_side = (p.element == e) & (p.xi < 0)
+    b_side = (p.element == e) & (p.xi >= 0)
+    if e == 0:                                   # the support node has no other element
+        assert np.all(lm["element"][a_side] == 0) and np.all(lm["xi"][a_side] == -1.0)
+    else:
+        assert np.all(lm["element"][a_side] == e - 1) and np.all(lm["xi"][a_side] > 1.0)
+    if e == ne - 1:
+        assert np.all(lm["element"][b_side] == e) and np.all(lm["xi"][b_side] == 1.0)
+    else:
+        assert np.all(lm["element"][b_side] == e + 1) and np.all(lm["xi"][b_side] < -1.0)
+    rest = ~(a_side | b_side)
+    assert np.array_equal(lm["element"][rest], p.element[rest])
+    assert np.array_equal(lm["xi"][rest], p.xi[rest])
+    assert all(m.body["element_strain"][e] == 0.0 for m in wire.sent[step - 1:])
+    assert wire.sent[step - 2].body["element_strain"][e] != 0.0
+    assert replies[step - 1]["events"][0]["kind"] == "fracture"
+    assert not any("events" in r for r in replies[step:])
+    assert capsys.readouterr().out.count("fractures") == 1
