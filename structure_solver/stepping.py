@@ -1,7 +1,7 @@
 """``StructureStepper``: sub-steps of any BeamSolver with the contact forces added each sub-step.
 
 Uses only the solver's public interface (``model``, ``displacements``, ``velocities``,
-``step``, ``commit``).  Per sub-step the contact particles are moved with the beam
+``element_broken``, ``step``, ``commit``).  Per sub-step the contact particles are moved with the beam
 (``MemberKinematics``, eqs 28-29), the contact forces are evaluated once and held over the
 sub-step like the fluid's loads, and their nodal loads (eqs 31-34) are added to the external
 ones.  They are evaluated at the predicted positions ``x + s dt v`` with ``s = 1 + hht_alpha``:
@@ -45,13 +45,18 @@ class StructureStepper:
         if contact is not None:
             self.kin = contact.kinematics()
             self._nodes0 = solver.model.nodes
+            self._broken = np.zeros(solver.model.n_elements, dtype=bool)
 
     def contact_loads(self, dt: float) -> ContactResult:
         """Contact at the solver's current state, predicted ``prediction * dt`` ahead."""
         disp = self.solver.displacements()
         vel = self.solver.velocities()
-        _, v = self.kin.update(disp, vel)
+        broken = np.asarray(self.solver.element_broken(), dtype=bool)
+        _, v = self.kin.update(disp, vel, broken)      # a broken element's sides move apart
         x = self.kin.positions()
+        if np.any(broken != self._broken):
+            self.contact.set_broken(broken, self.kin.follow, x, self._nodes0 + disp[:, :3])
+            self._broken = broken
         ahead = x + (self.prediction * dt) * v
         res = self.contact.evaluate_at(ahead, v, x, self._nodes0 + disp[:, :3])
         return res

@@ -1,7 +1,8 @@
 """Contact forces on the contact particles: pairs from the cell grid, then the walls (law.py).
 
 One pass per particle i (parallel over particles, no shared writes): every partner j within
-``spacing`` in the 3^dim cells around i that is not of a joined member, and every wall within
+``spacing`` in the 3^dim cells around i that is not of a joined member of the same piece
+(``ContactModel.set_broken``: a fracture separates pieces), and every wall within
 ``radius``.  Each pair is evaluated from both sides with ``n_ij = -n_ji`` and
 ``v_ij = -v_ji``, so the two forces are equal and opposite to the last bit.  ``mode`` 0 only
 counts contacts (for the mass per contact m*, law.py), mode 1 computes the forces.
@@ -57,7 +58,7 @@ def _closest_on_triangle(px, py, pz, a, b, c):
     return (a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w)
 
 
-def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, m_star,
+def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, piece, joined, m_star,
                     k, zeta, mu, spacing, plane_p, plane_n, segs, tris,
                     f, tq, count, pen, fn_sum):
     """Per particle: the number of contacts (count), the largest overlap / spacing (pen), the
@@ -91,7 +92,7 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, joined, 
                         j = order[q]
                         if j == i or cell[j, 0] != c0 or cell[j, 1] != c1 or cell[j, 2] != c2:
                             continue
-                        if joined[mi, member[j]]:
+                        if joined[mi, member[j]] and piece[i] == piece[j]:
                             continue
                         e0 = xi0 - x[j, 0]
                         e1 = xi1 - x[j, 1]
@@ -191,10 +192,10 @@ def _law(n0, n1, n2, delta, w0, w1, w2, k, zeta, mu, m):
 _forces_par, _forces_ser = parallel_and_serial(_contact_forces)
 
 
-def contact_forces(mode, x, v, grid, dim, member, joined, m_star, k, zeta, mu, spacing, walls,
-                   f, tq, count, pen, fn_sum):
+def contact_forces(mode, x, v, grid, dim, member, piece, joined, m_star, k, zeta, mu, spacing,
+                   walls, f, tq, count, pen, fn_sum):
     """``_contact_forces`` on the particles binned in ``grid`` (parallel for large sets)."""
     kernel = _forces_par if x.shape[0] >= PARALLEL_MIN_PARTICLES else _forces_ser
-    kernel(mode, x, v, grid.cell, grid.starts, grid.order, grid.mask, dim, member, joined,
+    kernel(mode, x, v, grid.cell, grid.starts, grid.order, grid.mask, dim, member, piece, joined,
            m_star, k, zeta, mu, spacing, walls.plane_point, walls.plane_normal, walls.segments,
            walls.triangles, f, tq, count, pen, fn_sum)

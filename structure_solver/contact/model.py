@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..broken_elements import LumpingMap, lumping_map
 from ..lumping import assemble_nodal_loads, element_nodal_loads
 from ..member_particles import MemberKinematics
 from ..model import FrameModel
@@ -88,6 +89,28 @@ class ContactModel:
         self._pen = np.zeros(n)
         self._fn = np.zeros(n)
         self._elements = np.ascontiguousarray(model.elements, dtype=np.int64)
+        p = self.particles.particles
+        self.piece = np.zeros(n, dtype=np.int64)          # all one piece until a fracture
+        self._lump = LumpingMap(element=p.element, xi=p.xi)
+
+    def set_broken(self, broken, follow, positions, nodes_current) -> None:
+        """After a fracture (``broken`` (n_elem,) bool; ``follow`` (n,) the node row each
+        contact particle of a broken element moves with, -1 otherwise): the pieces are the
+        connected parts of the frame through intact elements, and joined members (or one
+        member) contact each other across a fracture; contact forces on a broken element's
+        particles go to their own side (``broken_elements.lumping_map``, as the fluid's)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        m, p = self.model, self.particles.particles
+        intact = self._elements[~np.asarray(broken, dtype=bool)]
+        graph = coo_matrix((np.ones(len(intact)), (intact[:, 0], intact[:, 1])),
+                           shape=(m.n_nodes, m.n_nodes))
+        _, label = connected_components(graph, directed=False)
+        node = np.where(follow >= 0, follow, self._elements[p.element, 0])
+        self.piece = np.ascontiguousarray(label[node], dtype=np.int64)
+        self._lump = lumping_map(p.element, p.xi, positions, m.nodes, nodes_current,
+                                 self._elements, broken)
 
     def _check_density(self):
         m = self.model
@@ -104,7 +127,7 @@ class ContactModel:
 
     def _pass(self, mode, x, v, m_star):
         contact_forces(mode, x, v, self.grid, self.dim, self.particles.member_index,
-                       self.joined, m_star, self.stiffness, self.zeta, self.params.friction,
+                       self.piece, self.joined, m_star, self.stiffness, self.zeta, self.params.friction,
                        self.spacing, self.walls, self._f, self._tq, self._count, self._pen,
                        self._fn)
 
@@ -126,12 +149,13 @@ class ContactModel:
         self._pass(1, x, v, m_star)
         p = self.particles.particles
         f = self._f.copy()
-        el = element_nodal_loads(f, lump_positions, p.element, p.xi, nodes_current, self._elements,
-                                 3, full_moment=True)
+        lump = self._lump
+        el = element_nodal_loads(f, lump_positions, lump.element, lump.xi, nodes_current,
+                                 self._elements, 3, full_moment=True)
         nodal = assemble_nodal_loads(el, self._elements, self.model.n_nodes)
-        ends = self._elements[p.element]               # particle torques by N1, N2 (eq 24-25)
-        np.add.at(nodal[:, 3:], ends[:, 0], 0.5 * (1.0 - p.xi)[:, None] * self._tq)
-        np.add.at(nodal[:, 3:], ends[:, 1], 0.5 * (1.0 + p.xi)[:, None] * self._tq)
+        ends = self._elements[lump.element]            # particle torques by N1, N2 (eq 24-25)
+        np.add.at(nodal[:, 3:], ends[:, 0], 0.5 * (1.0 - lump.xi)[:, None] * self._tq)
+        np.add.at(nodal[:, 3:], ends[:, 1], 0.5 * (1.0 + lump.xi)[:, None] * self._tq)
         if self.dim == 2:
             nodal[:, 2:5] = 0.0
         member_force = np.stack([np.bincount(self.particles.member_index, weights=f[:, c],
