@@ -123,12 +123,49 @@ class OutputParams:
     fields: bool = field(default=True, metadata=_m("write particle / beam fields (else monitors only)"))
     xdmf: bool = field(default=True, metadata=_m("write the XDMF sidecar for ParaView"))
     monitors: tuple[MonitorParams, ...] = field(default=(), metadata=_m("[[output.monitors]]"))
+    checkpoint_interval: float | None = field(default=None, metadata=_m(
+        "simulated seconds between checkpoints (RUN/checkpoints, for pms-fsi run --restart); "
+        "none by default", gt=0.0))
+    checkpoint_wall_minutes: float | None = field(default=None, metadata=_m(
+        "also write a checkpoint once this many minutes of wall time passed since the last",
+        gt=0.0))
+    checkpoint_keep: int = field(default=2, metadata=_m(
+        "how many of the latest checkpoints are kept", ge=1))
+
+    @property
+    def checkpoints(self) -> bool:
+        return self.checkpoint_interval is not None or self.checkpoint_wall_minutes is not None
 
     def check(self, scene):
         names = [m.name for m in self.monitors]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"monitors: duplicate monitor names {dup}")
+        if self.checkpoints:
+            self._check_checkpoints(scene)
+
+    def _check_checkpoints(self, scene):
+        """Every solver of the scene must be able to save and load its state."""
+        from structure_solver.interface import solver_class
+
+        key = "checkpoint_interval" if self.checkpoint_interval is not None else \
+            "checkpoint_wall_minutes"
+        if self.checkpoint_interval is not None and self.checkpoint_interval < scene.scene.dt:
+            raise ValueError(f"checkpoint_interval: {self.checkpoint_interval:g} s is shorter "
+                             f"than scene.dt = {scene.scene.dt:g} s")
+        if scene.structure is not None:
+            try:
+                cls = solver_class(scene.structure.solver)
+            except ValueError:
+                return   # the structure's own check names the bad solver
+            if not cls.supports_state():
+                raise ValueError(f"{key}: solver {scene.structure.solver!r} does not implement "
+                                 f"state()/load_state() (docs/writing_a_beam_solver.md), so "
+                                 f"the run cannot be checkpointed")
+        if scene.fluid is not None and scene.fluid.pressure_solver.preconditioner == "pyamg":
+            raise ValueError(f"{key}: fluid.pressure_solver.preconditioner = 'pyamg' keeps a "
+                             f"preconditioner that cannot be saved; use 'amg' (the same "
+                             f"Ruge-Stueben hierarchy) to checkpoint")
 
 
 @dataclass(frozen=True, kw_only=True)

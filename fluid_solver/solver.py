@@ -155,6 +155,12 @@ class FluidSolver:
         self.state = self._initial.copy()
         self._committed = self._initial
 
+    def load_state(self, state: dict) -> None:
+        """Continue from ``state``, a ``FluidState.to_dict()`` of a solver of the same scene
+        (a checkpoint): it becomes the current and the committed state."""
+        self.state = FluidState.from_dict(state, like=self._initial)
+        self._committed = self.state.copy()
+
     # ------------------------------------------------------------------ geometry
     def _domain_box(self, x_fluid, v_fluid):
         """Box a particle must never leave: tank, or walls + fluid, enlarged by its own size, and

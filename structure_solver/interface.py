@@ -23,6 +23,12 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
   chord, used by the member particles' volume renormalisation (eq 39).
 * ``element_frames()`` : ``(n_elem, 3, 3)`` current element triads, rows = local x, y, z.
 * ``reset()`` : back to the initial state.
+* ``state()`` / ``load_state(state)`` (optional; needed for ``[output] checkpoint_interval``):
+  the committed state as a dict of numpy arrays, Python scalars (float, int, bool, str, None)
+  and nested such dicts, and back: after ``load_state(s.state())`` on a solver built from the
+  same input, later steps repeat bit for bit.  Everything ``revert()`` would restore goes in
+  (displacements, velocities, accelerations, integrator history, hinge, fracture and contact
+  state).  ``supports_state()`` says whether a class implements them.
 * ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
   input checks, run by the scene loader before any process starts; raises
   ``ValueError("structure.<key>: ...")``.  It must be cheap (no time stepping, no long
@@ -120,6 +126,22 @@ class BeamSolver(abc.ABC):
     def state_fields(self) -> dict[str, np.ndarray]:
         """Extra per-element fields for output (e.g. hinge states); optional."""
         return {}
+
+    def state(self) -> dict:
+        """The committed state for a checkpoint (module docstring); optional."""
+        raise NotImplementedError(f"beam solver {type(self).__name__!r} does not implement "
+                                  f"state()/load_state()")
+
+    def load_state(self, state: dict) -> None:
+        """Continue from ``state`` (a ``state()`` of a solver built from the same input); it
+        becomes the committed state too."""
+        raise NotImplementedError(f"beam solver {type(self).__name__!r} does not implement "
+                                  f"state()/load_state()")
+
+    @classmethod
+    def supports_state(cls) -> bool:
+        """True when the class overrides both ``state`` and ``load_state`` (checkpoints)."""
+        return cls.state is not BeamSolver.state and cls.load_state is not BeamSolver.load_state
 
 
 _REGISTRY: dict[str, str] = {

@@ -185,6 +185,21 @@ class MemberKinematics:
         self._x = np.array(self.particles.x0, dtype=float, order="C")
         self._last = np.zeros((self.n_nodes, 6))
 
+    def state(self) -> dict:
+        """What ``update`` carries from one call to the next (offsets, positions, the last
+        nodal displacements), for a checkpoint."""
+        return {"offset": self._offset.copy(), "x": self._x.copy(), "last": self._last.copy()}
+
+    def load_state(self, state: dict) -> None:
+        """Continue from ``state()`` of the same particles."""
+        for k, have in (("offset", self._offset), ("x", self._x), ("last", self._last)):
+            if np.shape(state[k]) != have.shape:
+                raise ValueError(f"MemberKinematics.load_state: {k} has shape "
+                                 f"{np.shape(state[k])}, expected {have.shape}")
+        self._offset = np.array(state["offset"], dtype=float, order="C")
+        self._x = np.array(state["x"], dtype=float, order="C")
+        self._last = np.array(state["last"], dtype=float, order="C")
+
     def update(self, displacements, velocities):
         """Nodal TOTAL displacements/rotations and velocities (n_nodes, 6) ->
         (du (n, 3) particle increments since the last call, v (n, 3)).  The returned arrays

@@ -106,3 +106,12 @@ class MinimalBeamSolver(BeamSolver):
         self.u, self.v, self.a = (np.zeros(6 * self.model.n_nodes) for _ in range(3))
         self.t = 0.0
         self.commit()
+
+    def state(self):                                    # for checkpoints: the committed state
+        u, v, a, t = self._saved
+        return {"u": u.copy(), "v": v.copy(), "a": a.copy(), "t": t}
+
+    def load_state(self, state):                        # continue from a state()
+        self.u, self.v, self.a = (np.array(state[k], dtype=float) for k in "uva")
+        self.t = float(state["t"])
+        self.commit()

@@ -11,6 +11,7 @@ two through ``tangent_stiffness``, ``mass_matrix``, ``free_dofs``, ``self_weight
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -309,6 +310,30 @@ class AsiGaussSolver(BeamSolver):
                         dl=np.zeros((ne, 7)), frames=self._T0.copy())
         self._state = st
         self._state.a[self._free] = self._initial_acceleration(st)
+        self._saved = st.copy()
+
+    def state(self) -> dict:
+        """The committed FrameState as a dict (BeamSolver.state): the HHT history is its
+        d, v, a, q, fd and F; hinges, plastic strains and fractures are s, eps_p, hinge, broken."""
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v)
+                for k, v in self._saved.__dict__.items()}
+
+    def load_state(self, state: dict) -> None:
+        """Continue from ``state()`` of a solver of the same model (BeamSolver.load_state)."""
+        want = {f.name for f in dataclasses.fields(FrameState)}
+        if set(state) != want:
+            raise ValueError(f"load_state: expected the FrameState fields {sorted(want)}, got "
+                             f"{sorted(state)}")
+        ref = self._saved
+        for k in want:
+            old, new = getattr(ref, k), state[k]
+            if isinstance(old, np.ndarray) and (np.shape(new) != old.shape
+                                                or np.asarray(new).dtype != old.dtype):
+                raise ValueError(f"load_state: {k} is {np.asarray(new).dtype}{np.shape(new)}, "
+                                 f"this model has {old.dtype}{old.shape}")
+        st = FrameState(**{k: (np.array(v, copy=True) if isinstance(getattr(ref, k), np.ndarray)
+                               else float(v)) for k, v in state.items()})
+        self._state = st
         self._saved = st.copy()
 
     def _initial_acceleration(self, st: FrameState) -> np.ndarray:
