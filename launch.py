@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Run a scene: ``python launch.py configs/<scene>.toml [--out DIR] [--end-time T] [--quiet]``.
+"""Run a scene: ``python launch.py configs/<scene>.toml [--out DIR] [--end-time T] [--quiet]``
+(``python launch.py --restart RUN_DIR`` continues a run from its latest checkpoint).
 
 Validates the scene, then spawns the coordinator and the solver processes the scene
 declares ([fluid] -> fluid process, [structure] -> structure process), prefixes their logs,
@@ -24,16 +25,18 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="only errors and the final summary")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scene key, as pms-fsi run --set")
+    ap.add_argument("--restart", default=None, metavar="RUN_DIR",
+                    help="continue the run in RUN_DIR from its latest checkpoint (same output)")
     ap.add_argument("--describe", action="store_true",
                     help="print every scene key with its default, range and meaning")
     args = ap.parse_args(argv)
     if args.describe:
         print(describe_all())
         return 0
-    if not args.scene:
-        ap.error("a scene file is required")
+    if not args.scene and not args.restart:
+        ap.error("a scene file is required (or --restart RUN_DIR)")
     return launch(args.scene, out=args.out, end_time=args.end_time, quiet=args.quiet,
-                  overrides=args.set)
+                  overrides=args.set, restart=args.restart)
 
 
 if __name__ == "__main__":

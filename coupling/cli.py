@@ -30,6 +30,8 @@ def _parser(prog: str, *, coordinator: bool) -> argparse.ArgumentParser:
                     help="override a scene key (coupling.overrides), as the launcher did")
     if coordinator:
         ap.add_argument("--out", required=True, help="output folder")
+        ap.add_argument("--restart", action="store_true",
+                        help="continue the run in --out from its latest checkpoint")
     return ap
 
 

@@ -1,6 +1,7 @@
 """The ``pms-fsi`` command: run, check and describe scenes; plot, export and inspect runs.
 
     pms-fsi run scene.toml [--set KEY=VALUE ...] [--out DIR] [--end-time T] [--quiet]
+    pms-fsi run --restart RUN_DIR [--end-time T]
     pms-fsi check scene.toml [--set KEY=VALUE ...]
     pms-fsi describe [SECTION | KEY]
     pms-fsi plot RUN [MONITOR ...] [--out DIR] [--follow]
@@ -36,27 +37,57 @@ FOLLOW_INTERVAL = 5.0
 
 
 # -- run ----------------------------------------------------------------------------------
-def launch(scene_path: str, *, out: str | None = None, end_time: float | None = None,
-           quiet: bool = False, overrides=()) -> int:
+def _restart_inputs(run_dir, scene_path, out, end_time, overrides):
+    """(checkpoint, scene path, end_time, overrides) of ``--restart RUN_DIR``: the scene file,
+    ``--set`` and ``--end-time`` of the run unless given anew (a later ``--set`` wins)."""
+    from .checkpoint import latest
+
+    ck = latest(run_dir)
+    if out is not None and os.path.abspath(out) != os.path.abspath(run_dir):
+        raise ConfigError(f"--out {out}: a restart continues in its run folder {run_dir}")
+    rec = ck.record.get("launch", {})
+    return (ck, scene_path or rec.get("scene_path"),
+            end_time if end_time is not None else rec.get("end_time"),
+            list(rec.get("overrides", [])) + list(overrides))
+
+
+def launch(scene_path: str | None, *, out: str | None = None, end_time: float | None = None,
+           quiet: bool = False, overrides=(), restart: str | None = None) -> int:
     """Validate the scene, start the coordinator and the solver processes it declares, and
-    supervise them; returns 0 only if every process succeeded (``launch.py`` and ``run``)."""
+    supervise them; returns 0 only if every process succeeded (``launch.py`` and ``run``).
+    ``restart``: a run folder to continue from its latest checkpoint (coupling/checkpoint.py)."""
+    from .checkpoint import RestartError, check_restart
     from .supervisor import Supervisor, free_ports, interrupt_on
 
     # Ctrl-C stops the run even when started from a background job of a non-interactive
     # shell (which starts it with SIGINT ignored); SIGTERM stops it the same way (exit 143)
     interrupt_on(signal.SIGINT)
     interrupt_on(signal.SIGTERM)
+    changed = []
     try:
+        if restart is not None:
+            ck, scene_path, end_time, overrides = _restart_inputs(restart, scene_path, out,
+                                                                  end_time, overrides)
+            out = restart
         scene = load_scene(scene_path, end_time=end_time, overrides=overrides)
+        if restart is not None:
+            changed = check_restart(ck, scene)
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)
+        return 2
+    except RestartError as e:
+        print(f"restart refused: {e}", file=sys.stderr)
         return 2
     out = out or os.path.join("runs", scene.scene.name)
     os.makedirs(out, exist_ok=True)
     summary_path = os.path.join(out, "summary.json")
     if os.path.exists(summary_path):   # an earlier run's: read as this run's if it wrote none
         os.remove(summary_path)
-    sup = Supervisor(quiet=quiet, log=os.path.join(out, "run.log"))
+    sup = Supervisor(quiet=quiet, log=os.path.join(out, "run.log"),
+                     log_mode="a" if restart is not None else "w")
+    if restart is not None:
+        sup.note(f"restart of {out} from its checkpoint at step {ck.step} (t = {ck.time:g} s)"
+                 + "".join(f"; changed (allowed): {c}" for c in changed))
     for text in scene.warnings():
         sup.note(f"warning: {text}", stream=sys.stderr)
     run_id = f"{scene.scene.name}-{uuid.uuid4().hex[:8]}"
@@ -80,8 +111,8 @@ def launch(scene_path: str, *, out: str | None = None, end_time: float | None = 
     env = {"PYTHONPATH": SOURCE + os.pathsep + os.environ.get("PYTHONPATH", "")}
     py = sys.executable
     try:
-        sup.start("coordinator", [py, "-m", "coupling.coordinator"] + common + ["--out", out],
-                  env)
+        sup.start("coordinator", [py, "-m", "coupling.coordinator"] + common + ["--out", out]
+                  + (["--restart"] if restart is not None else []), env)
         for name in scene.participants:
             sup.start(name, [py, "-m", f"{name}_solver"] + common, env)
         code = sup.wait()
@@ -101,8 +132,11 @@ def launch(scene_path: str, *, out: str | None = None, end_time: float | None = 
 
 
 def cmd_run(args) -> int:
+    if args.scene is None and args.restart is None:
+        print("error: pms-fsi run needs a scene file (or --restart RUN_DIR)", file=sys.stderr)
+        return 2
     return launch(args.scene, out=args.out, end_time=args.end_time, quiet=args.quiet,
-                  overrides=args.set)
+                  overrides=args.set, restart=args.restart)
 
 
 # -- check --------------------------------------------------------------------------------
@@ -478,8 +512,10 @@ def _follow(run, args, out) -> int:
 
 
 # -- command line ---------------------------------------------------------------------------
-def _scene_args(p: argparse.ArgumentParser):
-    p.add_argument("scene", help="scene file (TOML), e.g. configs/quickstart.toml")
+def _scene_args(p: argparse.ArgumentParser, optional: bool = False):
+    p.add_argument("scene", nargs="?" if optional else None,
+                   help="scene file (TOML), e.g. configs/quickstart.toml"
+                   + ("; with --restart, default: the run's own" if optional else ""))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key, validated like the file: --set fluid.dx=0.01, "
                         "--set 'scene.gravity=[0,-9.81]', --set fluid.blocks.0.upper=[1,0.5] "
@@ -493,8 +529,11 @@ def parser() -> argparse.ArgumentParser:
                                  epilog=__doc__.split("\n\n", 1)[1])
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("run", help="run a scene (validates it, starts the processes)")
-    _scene_args(p)
+    _scene_args(p, optional=True)
     p.add_argument("--out", default=None, help="output folder (default runs/<scene name>)")
+    p.add_argument("--restart", default=None, metavar="RUN_DIR",
+                   help="continue the run in RUN_DIR from its latest checkpoint, into the same "
+                        "output ([output] checkpoint_interval); --end-time may be later")
     p.add_argument("--quiet", action="store_true", help="only errors and the final summary "
                    "(run.log still gets every line)")
     p.set_defaults(func=cmd_run)

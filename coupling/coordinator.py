@@ -37,6 +37,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass
 
+from . import checkpoint as ckpt
 from .config import Scene, dumps_toml, resolved_dict
 from .output import RunOutput, monitor_unit, write_summary
 from .participant import PARTNER_FAILED, install_sigterm
@@ -79,8 +80,19 @@ class _Job:
 
 
 class Coordinator:
-    def __init__(self, *, scene: Scene, run_id: str, transport: Transport, output: RunOutput):
+    def __init__(self, *, scene: Scene, run_id: str, transport: Transport, output: RunOutput,
+                 run_dir: str | None = None, restart: ckpt.Checkpoint | None = None,
+                 launch: dict | None = None):
         self.scene = scene
+        self.run_dir = run_dir
+        self.restart = restart
+        self.launch = launch or {}
+        self.step0 = restart.step if restart is not None else 0   # the step the run starts from
+        self.code = ckpt.code_version() if scene.output.checkpoints else None
+        self.checkpoints_written: list[int] = []
+        self.checkpoint_seconds = 0.0
+        self.last_checkpoint_wall = time.perf_counter()
+        self.restarts = list(restart.record.get("restarts", [])) if restart is not None else []
         self.run_id = run_id
         self.tr = transport
         self.out = output
@@ -97,7 +109,7 @@ class Coordinator:
         self.meta: dict = {}
         self.setup_reports: dict = {}
         self.reports: dict = {}
-        self.step = 0
+        self.step = self.step0
         self.last_progress = 0.0
         # where the step time goes (summary["coupling"]): the wall window of the measured
         # steps, each participant's phase walls and their breakdown ("timing" in the replies)
@@ -147,12 +159,68 @@ class Coordinator:
         iv = max(1, int(round(self.scene.output.interval / self.scene.scene.dt)))
         return step % iv == 0 or step == self.scene.n_steps
 
+    def _checkpoint_due(self, step):
+        """A checkpoint at the end of ``step``: every ``output.checkpoint_interval`` of
+        simulated time, or once ``checkpoint_wall_minutes`` of wall time passed since the last
+        (decided as the step starts); never at the last step, which ends the run."""
+        o = self.scene.output
+        if not o.checkpoints or step >= self.scene.n_steps:
+            return False
+        if o.checkpoint_interval is not None:
+            every = max(1, int(round(o.checkpoint_interval / self.scene.scene.dt)))
+            if step % every == 0:
+                return True
+        return (o.checkpoint_wall_minutes is not None and time.perf_counter()
+                - self.last_checkpoint_wall >= 60.0 * o.checkpoint_wall_minutes)
+
+    def _timeout(self, step):
+        """The phase timeout of ``step``: the first steps of a run, restarted or not, may
+        compile the numba kernels (``TransportParams.phase_timeout``)."""
+        return self.scene.transport.phase_timeout(step - self.step0)
+
+    def record(self, step, t) -> dict:
+        """The coordinator's part of a checkpoint (coupling/checkpoint.py): what the scene,
+        code and launch were, and how far the output got.  The loop itself needs only the
+        step: a checkpoint step applies its motion (no motion pending, no request sent ahead,
+        its monitor row written)."""
+        return {"time": t, "run_id": self.run_id, "scene_name": self.scene.scene.name,
+                "scene": resolved_dict(self.scene),
+                "scene_hash": ckpt.scene_hash(resolved_dict(self.scene)),
+                "code": self.code, "launch": self.launch,
+                "numba_threads": _numba_threads(), "frames": dict(self.out.n_frames),
+                "last_monitors": dict(self.out.last_monitors), "reports": self.reports,
+                "restarts": self.restarts}
+
+    def write_checkpoint(self, step, t):
+        """Ask every process for its state (phase ``checkpoint``) and write them with the
+        coordinator's record, atomically (``checkpoint.write_checkpoint``)."""
+        w0 = time.perf_counter()
+        msg = self._msg("phase", step, t, {"phase": "checkpoint"})
+        sent = [(p, self.tr.send(p, msg, timeout=self._timeout(step))) for p in self.parts]
+        states = {p: self.tr.collect(pending, expect="ack").body["state"] for p, pending in sent}
+        self.out.flush_monitors()
+        self.out.write_trace(self.trace[self._trace_written:])
+        self._trace_written = len(self.trace)
+        ckpt.write_checkpoint(self.run_dir, step, self.record(step, t), states,
+                              self.scene.output.checkpoint_keep)
+        self.checkpoints_written.append(step)
+        self.last_checkpoint_wall = time.perf_counter()
+        self.checkpoint_seconds += self.last_checkpoint_wall - w0
+
+    def restore(self):
+        """A restart: hand every process its state of the checkpoint (after setup)."""
+        ck = self.restart
+        for p in self.parts:
+            self._request(p, Message(type="restore", src="coordinator", step=ck.step,
+                                     t=ck.time, body={"state": ck.state(p)}),
+                          self.scene.transport.handshake_timeout)
+        self.reports = dict(ck.record.get("reports", {}))
+
     def write_output(self, step, t):
         if not self.scene.output.fields:
             return
         msg = self._msg("phase", step, t, {"phase": "output"})
-        sent = [(p, self.tr.send(p, msg, timeout=self.scene.transport.phase_timeout(step)))
-                for p in self.parts]
+        sent = [(p, self.tr.send(p, msg, timeout=self._timeout(step))) for p in self.parts]
         for p, pending in sent:
             self.out.write_frame(p, step, t, self.tr.collect(pending, expect="ack").body
                                  .get("fields", {}))
@@ -164,7 +232,7 @@ class Coordinator:
         w0 = time.perf_counter()
         pending = self.tr.send(proc, self._msg("phase", step, step * self.scene.scene.dt,
                                                {"phase": phase, "monitors": names}),
-                               timeout=self.scene.transport.phase_timeout(step))
+                               timeout=self._timeout(step))
         return _Job(proc=proc, phase=phase, step=step, pending=pending, w0=w0)
 
     def _collect(self, job, which, values):
@@ -182,7 +250,8 @@ class Coordinator:
             values[which].update(got)
         if rep.body.get("report"):
             self.reports[job.phase] = rep.body["report"]
-        if job.step > 1 or self.scene.n_steps == 1:  # step 1 carries one-time costs (JIT)
+        # the first step carries one-time costs (JIT)
+        if job.step > self.step0 + 1 or self.scene.n_steps == self.step0 + 1:
             if self.window is None:
                 self.window = [job.w0, w1]
             self._account(job.proc, rep.body)
@@ -205,7 +274,10 @@ class Coordinator:
         round trip (each hop costs a chain of thread wake-ups, about 0.5-1 ms on this kind of
         machine; four hops per step were 22 % of a 2D coupled step)."""
         t = step * self.scene.scene.dt
-        apply_now = self._output_due(step)
+        output_now = self._output_due(step)
+        checkpoint_now = self._checkpoint_due(step)
+        # a checkpoint is taken with the motion applied: the phases differ, the physics not
+        apply_now = output_now or checkpoint_now
         plan = phase_plan(self.parts, motion_pending=self.motion_pending, apply_now=apply_now)
         due = {0: self._due_monitors(step)}
         if self.open_row is not None:
@@ -242,7 +314,10 @@ class Coordinator:
             self.flush_monitors()
         if apply_now:
             w0 = time.perf_counter()
-            self.write_output(step, t)
+            if output_now:
+                self.write_output(step, t)
+            if checkpoint_now:
+                self.write_checkpoint(step, t)
             if self.window is not None:
                 self.output_seconds += time.perf_counter() - w0
         if self.window is not None:
@@ -334,8 +409,12 @@ class Coordinator:
 
     def run(self):
         self.handshake()
-        self.write_output(0, 0.0)
-        for step in range(1, self.scene.n_steps + 1):
+        if self.restart is not None:
+            self.restore()
+        else:
+            self.write_output(0, 0.0)
+        for step in range(self.step0 + 1, self.scene.n_steps + 1):
+            _fault_hook(step)
             self.run_step(step)
             self.progress()
         self.progress(force=True)
@@ -368,13 +447,47 @@ class Coordinator:
             "setup": self.setup_reports,
             "reports": self.reports,
             "coupling": self.coupling_summary(),
+            "checkpoints": {"written": self.checkpoints_written,
+                            "seconds": self.checkpoint_seconds},
+            "restarts": self.restarts,
         }
+
+
+def _numba_threads():
+    from .provenance import numba_threads
+    return numba_threads()
+
+
+#: test hook (off by default): ``PMSFSI_TEST_KILL_AT_STEP=N`` makes the coordinator kill itself
+#: with SIGKILL as step N starts, a crash at a chosen step for the restart tests
+KILL_AT_STEP = "PMSFSI_TEST_KILL_AT_STEP"
+
+
+def _fault_hook(step):
+    at = os.environ.get(KILL_AT_STEP)
+    if at and int(at) == step:
+        import signal
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def main(argv=None) -> int:
     from .cli import coordinator_args
     args, scene, endpoints, run_id = coordinator_args(argv)
     install_sigterm()
+    restart, restart_note = None, None
+    if args.restart:
+        try:
+            restart = ckpt.latest(args.out)
+            changed = ckpt.check_restart(restart, scene)
+        except ckpt.RestartError as e:
+            print(f"ERROR: restart refused: {e}", flush=True)
+            return 2
+        restart_note = {"step": restart.step, "time": restart.time,
+                        "checkpoint": os.path.basename(restart.path), "changed": changed,
+                        "run_id": run_id, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        print(f"restart from checkpoint {restart.path} (step {restart.step}, "
+              f"t = {restart.time:.6g} s)" + "".join(f"\n  changed: {c}" for c in changed),
+              flush=True)
     os.makedirs(args.out, exist_ok=True)
     config_text = dumps_toml(resolved_dict(scene))
     with open(os.path.join(args.out, "config.resolved.toml"), "w") as fh:
@@ -383,12 +496,21 @@ def main(argv=None) -> int:
                        run_id=run_id, dimension=scene.dimension, config_text=config_text,
                        monitors={m.name: monitor_unit(m.kind, scene.dimension, m.dof)
                                  for m in scene.output.monitors},
-                       xdmf=scene.output.xdmf)
+                       xdmf=scene.output.xdmf,
+                       resume_step=restart.step if restart is not None else None)
+    if restart is not None:
+        output.last_monitors.update(restart.record.get("last_monitors", {}))
+    launch = {"scene_path": os.path.abspath(args.scene), "overrides": list(args.set),
+              "end_time": args.end_time}
     status, reason, code = "ok", "", 0
     coord = None
     try:
         with Transport(name="coordinator", run_id=run_id, endpoints=endpoints) as tr:
-            coord = Coordinator(scene=scene, run_id=run_id, transport=tr, output=output)
+            coord = Coordinator(scene=scene, run_id=run_id, transport=tr, output=output,
+                                run_dir=args.out, restart=restart, launch=launch)
+            if restart_note is not None:
+                coord.restarts.append(restart_note)
+                output.record_restart(coord.restarts)
             tr.announce()
             try:
                 coord.run()

@@ -9,6 +9,11 @@ HDF5 layout (``results.h5``)::
                            element_strain, elements (connectivity)  (attrs: time, step)
     /monitors/time, /monitors/step, /monitors/<name>   time series (1D, growing)
     /trace                 phase trace: step, phase, process, start, end (wall seconds)
+    / attrs restarts       a restarted run: JSON list of its restarts (step, time, checkpoint)
+
+A restart (``resume_step``) opens the file of the stopped run and truncates it to the
+checkpoint's step first: frames, monitor rows (also in ``monitors.csv``) and trace rows of
+later steps are dropped, the VTKHDF files are written anew from the frames kept.
 
 Every dataset carries a ``units`` attribute (``FIELD_UNITS``, ``MONITOR_UNITS``); one unit per
 column, comma separated, where the columns differ ("m, m, m, rad, rad, rad").
@@ -86,10 +91,21 @@ class MonitorCsv:
     """``monitors.csv``: header ``step,time [s],<name> [<unit>],...``, then one line per monitor
     row (repr of each value, ``nan`` where a monitor was not evaluated), flushed per line."""
 
-    def __init__(self, path: str, units: dict[str, str]):
-        self.fh = open(path, "w")
-        self.fh.write(",".join(["step", "time [s]"] + [f"{n} [{u}]" for n, u in units.items()])
-                      + "\n")
+    def __init__(self, path: str, units: dict[str, str], resume_step: int | None = None):
+        head = ",".join(["step", "time [s]"] + [f"{n} [{u}]" for n, u in units.items()]) + "\n"
+        if resume_step is not None and os.path.isfile(path):
+            # a restart: keep the rows up to the checkpoint, drop the killed run's later ones
+            with open(path) as fh:
+                lines = fh.readlines()
+            if not lines or lines[0] != head:
+                raise ValueError(f"{path}: its header is not that of this scene's monitors")
+            keep = [ln for ln in lines[1:] if ln.endswith("\n")
+                    and int(ln.split(",", 1)[0]) <= resume_step]
+            self.fh = open(path, "w")
+            self.fh.write(head + "".join(keep))
+        else:
+            self.fh = open(path, "w")
+            self.fh.write(head)
         self.fh.flush()
 
     def write(self, step: int, t: float, values: list[float]):
@@ -107,31 +123,79 @@ class RunOutput:
     ``monitors.csv`` of one run; ``monitors`` maps each monitor name to its unit."""
 
     def __init__(self, *, path: str, scene_name: str, run_id: str, dimension: int,
-                 config_text: str, monitors: dict[str, str], xdmf: bool):
+                 config_text: str, monitors: dict[str, str], xdmf: bool,
+                 resume_step: int | None = None):
         self.path = path
         self.dimension = dimension
-        self.f = h5py.File(path, "w")
-        self.f.attrs.update(scene=scene_name, run_id=run_id, dimension=dimension,
-                            config=config_text)
         self.n_frames = {"fluid": 0, "structure": 0}
         self.vtk: dict[str, VtkHdfSeries] = {}
         self.xdmf = xdmf
+        self.last_monitors: dict[str, float] = {}
+        self._rows: list[tuple] = []          # buffered monitor rows (t, step, values)
+        self._rows_written = time.monotonic()
+        self._monitor_names = list(monitors)
+        if resume_step is not None:
+            self._resume(resume_step, scene_name, run_id, config_text, monitors)
+            return
+        self.f = h5py.File(path, "w")
+        self.f.attrs.update(scene=scene_name, run_id=run_id, dimension=dimension,
+                            config=config_text)
         g = self.f.create_group("monitors")
         for name, unit in [("time", "s"), ("step", "1")] + list(monitors.items()):
             g.create_dataset(name, shape=(0,), maxshape=(None,),
                              dtype="i8" if name == "step" else "f8", chunks=(1024,))
             g[name].attrs["units"] = unit
-        self._monitor_names = list(monitors)
         self.csv = MonitorCsv(os.path.join(os.path.dirname(os.path.abspath(path)),
                                            "monitors.csv"), monitors)
-        self.last_monitors: dict[str, float] = {}
-        self._rows: list[tuple] = []          # buffered monitor rows (t, step, values)
-        self._rows_written = time.monotonic()
         tr = self.f.create_group("trace")
         for name, dt in (("step", "i8"), ("phase", _STR), ("process", _STR), ("start", "f8"),
                          ("end", "f8")):
             tr.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(4096,))
             tr[name].attrs["units"] = TRACE_UNITS[name]
+        self.f.flush()
+
+    def _resume(self, step, scene_name, run_id, config_text, monitors):
+        """A restart from the checkpoint of ``step``: open the run's file and drop what the
+        stopped run wrote after that step (frames, monitor rows, trace rows; the VTKHDF
+        files are written anew from the frames kept), so that nothing is written twice."""
+        self.f = h5py.File(self.path, "a")
+        have = self.f.attrs.get("scene")
+        if have != scene_name or list(self.f["monitors"]) != sorted(
+                ["time", "step"] + list(monitors)):
+            raise ValueError(f"{self.path}: holds scene {have!r} with monitors "
+                             f"{sorted(self.f['monitors'])}, not this scene's")
+        self.f.attrs.update(run_id=run_id, config=config_text)
+        for source in self.n_frames:
+            frames = self.f.get(f"{source}/frames")
+            if frames is None:
+                continue
+            for name in sorted(frames):
+                if int(frames[name].attrs["step"]) > step:
+                    del frames[name]
+            self.n_frames[source] = len(frames)
+        for group in ("monitors", "trace"):
+            g = self.f[group]
+            keep = int(np.searchsorted(g["step"][:], step, side="right"))
+            for ds in g.values():
+                ds.resize((keep,))
+        self.f.flush()
+        for source in self.n_frames:        # the ParaView series: written anew, frames kept
+            base = os.path.splitext(self.path)[0]
+            for ext in (".vtkhdf", ".xdmf"):
+                if os.path.exists(f"{base}_{source}{ext}"):
+                    os.remove(f"{base}_{source}{ext}")
+            frames = self.f.get(f"{source}/frames")
+            for name in sorted(frames) if frames is not None else ():
+                grp = frames[name]
+                fields = {k: grp[k][()] for k in grp}
+                units = {k: grp[k].attrs.get("units", "unknown") for k in grp}
+                self._write_vtk(source, float(grp.attrs["time"]), fields, units)
+        self.csv = MonitorCsv(os.path.join(os.path.dirname(os.path.abspath(self.path)),
+                                           "monitors.csv"), monitors, resume_step=step)
+
+    def record_restart(self, restarts: list[dict]):
+        """The restarts of this run so far, as JSON in the root attribute ``restarts``."""
+        self.f.attrs["restarts"] = json.dumps(restarts)
         self.f.flush()
 
     @staticmethod

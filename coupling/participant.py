@@ -5,6 +5,8 @@ A solver is wrapped in an *adapter* (``coupling.adapters``) with four methods:
     meta() -> dict              static description for the handshake (counts, dimension, ...)
     setup(body) -> dict         the partner's static metadata arrives; finish building
     phase(name, step, t, monitors) -> dict    run one PMS phase, return the ack body
+                                (phase ``checkpoint``: ``{"state": state()}``)
+    load_state(state)           a restart: continue from a checkpoint's state (after setup)
     close()                     release resources
 
 The loop knows nothing of the physics; the adapter knows nothing of the coordinator.
@@ -82,7 +84,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
         last = time.monotonic()
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            msg = decode(payload, run_id=tr.run_id, expect=("hello", "setup", "phase", "stop"),
+            msg = decode(payload, run_id=tr.run_id, expect=("hello", "setup", "restore", "phase", "stop"),
                          where=tr.keys.ctrl(name))
         except ProtocolError as e:
             tr.reply_error(query, str(e))
@@ -94,6 +96,9 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             elif msg.type == "setup":
                 reply = Message(type="ack", src=name, step=msg.step, t=msg.t,
                                 body=adapter.setup(msg.body))
+            elif msg.type == "restore":
+                adapter.load_state(msg.body["state"])
+                reply = Message(type="ack", src=name, step=msg.step, t=msg.t, body={})
             elif msg.type == "phase":
                 t0 = time.perf_counter()
                 body = adapter.phase(msg.body["phase"], msg.step, msg.t,

@@ -28,9 +28,12 @@ Message types (``type``) and bodies:
                 ``particles: {x0, volume0, element, member, xi}``, ``elements``, ``nodes``.
 ``setup``       (query -> participant) body: the partner's static metadata (the fluid gets
                 the member particles); reply ``ack`` with the participant's final counts.
+``restore``     (query -> participant, a restart, after ``setup``) body ``{"state": ...}``:
+                the participant's part of a checkpoint (coupling/checkpoint.py); reply ``ack``.
 ``phase``       (query -> participant) body ``{"phase": name, "monitors": [names due]}``;
                 phases ``fluid_1_5``, ``fluid_apply_1_5``, ``structure_6``, ``fluid_apply``
-                (coupled; coupling/coordinator.py), ``fluid_1_4`` (fluid only), ``output``;
+                (coupled; coupling/coordinator.py), ``fluid_1_4`` (fluid only), ``output``,
+                ``checkpoint`` (the reply carries ``state``: the participant's checkpoint);
                 reply ``ack``: ``{"wall": seconds, "monitors": {name: value}, "report": {...},
                 "timing": {part: seconds}}``; the ``output`` reply carries
                 ``fields: {name: array}``.

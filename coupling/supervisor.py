@@ -77,9 +77,10 @@ class Proc:
 
 class Supervisor:
     def __init__(self, *, quiet: bool = False, grace: float = 3.0, stream=None,
-                 log: str | None = None):
+                 log: str | None = None, log_mode: str = "w"):
         self.quiet = quiet
-        self.log = open(log, "w", encoding="utf-8") if log else None
+        # log_mode "a": a restart continues the run's log
+        self.log = open(log, log_mode, encoding="utf-8") if log else None
         self._bar_logged: str | None = None
         self.grace = grace
         self.stream = stream or sys.stdout

@@ -13,7 +13,8 @@ Phases of a coupled scene (coupling/coordinator.py):
                      (eq 28) and correct their volumes (eqs 35-39)
 
 The monitors a phase is asked for are evaluated right after its apply (the state at the end
-of the step they belong to).  A fluid-only scene has ``fluid_1_4`` (the whole step).  Every
+of the step they belong to).  A fluid-only scene has ``fluid_1_4`` (the whole step).
+``checkpoint`` returns ``state()``; ``load_state`` restores it (coupling/checkpoint.py).  Every
 reply carries ``timing``: seconds in fluid_step, mapping, exchange, volume_correction.
 
 After each apply the fluid particles inside a member are counted (member_contact.
@@ -93,6 +94,8 @@ class FluidAdapter:
         timing = defaultdict(float)
         if name == "output":
             return {"fields": sol.fields()}
+        if name == "checkpoint":
+            return {"state": self.state()}
         if name == "fluid_1_4" and not self.coupled:
             self._advance(t, timing, out)
         elif name in ("fluid_1_5", "fluid_apply_1_5") and self.coupled:
@@ -214,6 +217,34 @@ class FluidAdapter:
                   f"{self.inside_steps} steps, at t = {step * self.scene.dt:.6g} s: fluid "
                   f"passes into the member; lower scene.dt or check "
                   f"fluid.member_contact", flush=True)
+
+    def state(self) -> dict:
+        """Everything the next step reads, for a checkpoint at a step boundary (the motion of
+        the step applied): the solver's FluidState and what this adapter keeps between steps
+        (the nodes of the last motion, the steps applied, the inside-member watch)."""
+        if self.coupled and self.applied != self.advanced:
+            raise RuntimeError(f"checkpoint: the structure's motion of step {self.advanced} is "
+                               f"not applied yet (coordinator order)")
+        st = {"solver": self.solver.state.to_dict(), "applied": self.applied,
+              "advanced": self.advanced, "force_mismatch": self.force_mismatch,
+              "inside_steps": self.inside_steps, "inside_warned": self.inside_warned,
+              "inside_max": dict(self.inside_max)}
+        if self.coupled:
+            st["nodes"] = self.nodes.copy()
+        return st
+
+    def load_state(self, st: dict):
+        """Continue from ``state()`` (a restart; after setup)."""
+        self.solver.load_state(st["solver"])
+        self.applied, self.advanced = int(st["applied"]), int(st["advanced"])
+        self.force_mismatch = float(st["force_mismatch"])
+        self.inside_steps, self.inside_warned = int(st["inside_steps"]), bool(st["inside_warned"])
+        self.inside_max = {"fluid_inside_members_max": int(st["inside_max"]
+                                                           ["fluid_inside_members_max"]),
+                           "member_penetration_max": float(st["inside_max"]
+                                                           ["member_penetration_max"])}
+        if self.coupled:
+            self.nodes = np.array(st["nodes"], dtype=float)
 
     def monitor(self, name):
         m = next(m for m in self.scene.output.monitors if m.name == name)

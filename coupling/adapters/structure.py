@@ -4,7 +4,7 @@ Phase ``structure_6`` (PMS step 6): receive the element nodal loads of this step
 the beam solver (sub-stepping when ``[structure] dt`` divides the scene dt), move the member
 particles (eq 28, eq 29) and publish their displacement increments, velocities and the element
 axial strains.  The member particles' static description goes to the fluid once, in the
-handshake metadata.
+handshake metadata.  Phase ``checkpoint`` returns ``state()``; ``load_state`` restores it.
 """
 from __future__ import annotations
 
@@ -130,7 +130,28 @@ class StructureAdapter:
                       "element_strain": self.solver.element_axial_strain()}
             fields.update({f"element_{k}": v for k, v in self.solver.state_fields().items()})
             return {"fields": fields}
+        if name == "checkpoint":
+            return {"state": self.state()}
         raise ValueError(f"structure process has no phase {name!r}")
+
+    def state(self) -> dict:
+        """The checkpoint of this process: the beam solver's committed state
+        (``BeamSolver.state()``: whatever the solver reports, its contact state included),
+        the member particles' kinematics and this adapter's counters."""
+        st = {"solver": self.solver.state(), "nodal": self.nodal.copy(),
+              "newton_iterations": self.newton_iterations, "strain_warned": self._strain_warned}
+        if self.coupled:
+            st["kinematics"] = self.kin.state()
+        return st
+
+    def load_state(self, st: dict):
+        """Continue from ``state()`` (a restart; after setup)."""
+        self.solver.load_state(st["solver"])
+        self.nodal = np.array(st["nodal"], dtype=float)
+        self.newton_iterations = int(st["newton_iterations"])
+        self._strain_warned = bool(st["strain_warned"])
+        if self.coupled:
+            self.kin.load_state(st["kinematics"])
 
     def monitor(self, name):
         m = next(m for m in self.scene.output.monitors if m.name == name)
