@@ -77,3 +77,22 @@ def test_readme_section_shows_the_tested_example():
     doc = (ROOT / "docs" / "writing_a_beam_solver.md").read_text()
     code = (ROOT / "docs" / "examples" / "minimal_beam_solver.py").read_text().rstrip("\n")
     assert f"```python\n{code}\n```" in doc
+
+
+def test_minimal_solver_state_round_trip(minimal_class):
+    """The example's state()/load_state(): a fresh solver loaded from a state repeats the
+    next steps bit for bit (what a restart needs, docs/writing_a_beam_solver.md)."""
+    dt = 5e-4
+    make = lambda: minimal_class(params=cantilever(2), dimension=2, gravity=(0.0, 0.0), dt=dt)
+    a, b = make(), make()
+    kicked_tip_history(a, dt=dt, steps=10)
+    b.load_state(a.state())
+    assert minimal_class.supports_state()
+    ext = np.zeros((a.nodes.shape[0], 6))
+    ext[a.model.node_row(2), 1] = 50.0
+    for k in range(11, 21):
+        for s in (a, b):
+            s.step(k * dt, ext)
+            s.commit()
+    assert np.array_equal(a.displacements(), b.displacements())
+    assert np.array_equal(a.velocities(), b.velocities())
