@@ -30,6 +30,12 @@ Contract (SI units, global axes; 2D scenes are plane frames in x-y, DOFs uz, rx,
 * ``reactions()`` (optional): ``(n_nodes, 6)`` support reactions at the fixed DOFs (force of
   the supports on the frame), zero elsewhere; the ``support_reaction`` and ``base_shear``
   monitors need it.
+* ``state()`` / ``load_state(state)`` (optional; needed for ``[output] checkpoint_interval``):
+  the committed state as a dict of numpy arrays, Python scalars (float, int, bool, str, None)
+  and nested such dicts, and back: after ``load_state(s.state())`` on a solver built from the
+  same input, later steps repeat bit for bit.  Everything ``revert()`` would restore goes in
+  (displacements, velocities, accelerations, integrator history, hinge, fracture and contact
+  state).  ``supports_state()`` says whether a class implements them.
 * ``check_input(params=, dimension=, gravity=, dt=)`` (classmethod, optional): the solver's own
   input checks, run by the scene loader before any process starts; raises
   ``ValueError("structure.<key>: ...")``.  It must be cheap (no time stepping, no long
@@ -146,6 +152,22 @@ class BeamSolver(abc.ABC):
     def element_broken(self) -> np.ndarray:
         """(n_elem,) bool: the elements fractured so far; optional, default none."""
         return np.zeros(self.model.n_elements, dtype=bool)
+
+    def state(self) -> dict:
+        """The committed state for a checkpoint (module docstring); optional."""
+        raise NotImplementedError(f"beam solver {type(self).__name__!r} does not implement "
+                                  f"state()/load_state()")
+
+    def load_state(self, state: dict) -> None:
+        """Continue from ``state`` (a ``state()`` of a solver built from the same input); it
+        becomes the committed state too."""
+        raise NotImplementedError(f"beam solver {type(self).__name__!r} does not implement "
+                                  f"state()/load_state()")
+
+    @classmethod
+    def supports_state(cls) -> bool:
+        """True when the class overrides both ``state`` and ``load_state`` (checkpoints)."""
+        return cls.state is not BeamSolver.state and cls.load_state is not BeamSolver.load_state
 
 
 _REGISTRY: dict[str, str] = {

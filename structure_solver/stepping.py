@@ -47,6 +47,27 @@ class StructureStepper:
             self._nodes0 = solver.model.nodes
             self._broken = np.zeros(solver.model.n_elements, dtype=bool)
 
+    def state(self) -> dict:
+        """What the next sub-step reads besides the solver (a checkpoint): the contact
+        particles' kinematics and the fracture pieces; the contact law holds no history."""
+        if self.contact is None:
+            return {"substep": self.substep}
+        return {"substep": self.substep, "kinematics": self.kin.state(),
+                "broken": self._broken.copy()}
+
+    def load_state(self, st: dict, nodes_current=None) -> None:
+        """Continue from ``state()``; the contact pieces and lumping are rebuilt from the
+        broken elements and the restored particle positions."""
+        self.substep = int(st["substep"])
+        if self.contact is None:
+            return
+        self.kin.load_state(st["kinematics"])
+        self._broken = np.array(st["broken"], dtype=bool)
+        if self._broken.any():
+            disp = self.solver.displacements()
+            self.contact.set_broken(self._broken, self.kin.follow, self.kin.positions(),
+                                    self._nodes0 + disp[:, :3])
+
     def contact_loads(self, dt: float) -> ContactResult:
         """Contact at the solver's current state, predicted ``prediction * dt`` ahead."""
         disp = self.solver.displacements()

@@ -14,6 +14,7 @@ the motion message carries the new lumping map of every particle (``lumping_map`
 fracture and each element's first hinge is one log line and one event (time, step, element,
 member, end) in the phase reply's ``events``, which the coordinator writes to summary.json
 ``events`` and ``/structure/events``.
+Phase ``checkpoint`` returns ``state()``; ``load_state`` restores it.
 """
 from __future__ import annotations
 
@@ -158,6 +159,8 @@ class StructureAdapter:
                       "element_strain": self.solver.element_axial_strain()}
             fields.update({f"element_{k}": v for k, v in self.solver.state_fields().items()})
             return {"fields": fields}
+        if name == "checkpoint":
+            return {"state": self.state()}
         raise ValueError(f"structure process has no phase {name!r}")
 
     def _events(self, step, t, broken):
@@ -180,6 +183,31 @@ class StructureAdapter:
             print(f"event: t = {t:.6g} s (step {step}): element {e} of member {member} {what}",
                   flush=True)
         return events
+
+    def state(self) -> dict:
+        """The checkpoint of this process: the beam solver's committed state
+        (``BeamSolver.state()``: whatever the solver reports, its contact state included),
+        the member particles' kinematics and this adapter's counters."""
+        st = {"solver": self.solver.state(), "nodal": self.nodal.copy(),
+              "newton_iterations": self.newton_iterations, "strain_warned": self._strain_warned,
+              "element_loads": self.element_loads.copy(), "broken": self._broken.copy(),
+              "hinged": self._hinged.copy(), "stepper": self.stepper.state()}
+        if self.coupled:
+            st["kinematics"] = self.kin.state()
+        return st
+
+    def load_state(self, st: dict):
+        """Continue from ``state()`` (a restart; after setup)."""
+        self.solver.load_state(st["solver"])
+        self.nodal = np.array(st["nodal"], dtype=float)
+        self.newton_iterations = int(st["newton_iterations"])
+        self._strain_warned = bool(st["strain_warned"])
+        self.element_loads = np.array(st["element_loads"], dtype=float)
+        self._broken = np.array(st["broken"], dtype=bool)
+        self._hinged = np.array(st["hinged"], dtype=bool)
+        self.stepper.load_state(st["stepper"])
+        if self.coupled:
+            self.kin.load_state(st["kinematics"])
 
     def monitor(self, name):
         m = next(m for m in self.scene.output.monitors if m.name == name)
