@@ -65,11 +65,14 @@ MONITOR_KINDS = {
     # structure monitors
     "node_displacement": "structure", "node_velocity": "structure",
     "strain_energy": "structure", "support_reaction": "structure", "base_shear": "structure",
-    "fluid_force": "structure",
+    "fluid_force": "structure", "contact_force": "structure", "body_position": "structure",
+    "body_velocity": "structure",
 }
 #: structure monitors that name a node and a DOF, a DOF only, or a member and a DOF
 _NODE_MONITORS = ("node_displacement", "node_velocity", "support_reaction")
 _FORCE_DOFS = ("ux", "uy", "uz")
+#: monitors of a vector along dof ux/uy/uz
+_FORCE_KINDS = ("base_shear", "fluid_force", "contact_force", "body_position", "body_velocity")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,7 +87,10 @@ class MonitorParams:
         "DOF (node_*, support_reaction); force direction ux/uy/uz (base_shear, fluid_force)",
         choices=("ux", "uy", "uz", "rx", "ry", "rz")))
     member: int | None = field(default=None, metadata=_m(
-        "member id (fluid_force; default: all members)"))
+        "member id (fluid_force, contact_force; default: all members)"))
+    body: str | None = field(default=None, metadata=_m(
+        "free body name (body_position, body_velocity: its centre of mass; fluid_force, "
+        "contact_force: the sum over its members)"))
     point: Vec | None = field(default=None, metadata=_m("probe point [m] (pressure_probe)"))
 
     @property
@@ -93,17 +99,27 @@ class MonitorParams:
 
     def options(self) -> dict:
         return {k: v for k, v in (("node", self.node), ("dof", self.dof), ("point", self.point),
-                                  ("member", self.member)) if v is not None}
+                                  ("member", self.member), ("body", self.body))
+                if v is not None}
 
     def check(self, scene):
         if self.kind in _NODE_MONITORS and (self.node is None or self.dof is None):
             raise ValueError(f"node: monitor {self.name!r} of kind {self.kind!r} needs node and dof")
-        if self.kind in ("base_shear", "fluid_force") and self.dof not in _FORCE_DOFS:
+        if self.kind in _FORCE_KINDS and self.dof not in _FORCE_DOFS:
             raise ValueError(f"dof: monitor {self.name!r} of kind {self.kind!r} needs dof, one of "
                              f"{list(_FORCE_DOFS)} (the force direction)")
-        if self.member is not None and self.kind != "fluid_force":
-            raise ValueError(f"member: monitor {self.name!r}: only fluid_force monitors take a "
-                             f"member")
+        if self.member is not None and self.kind not in ("fluid_force", "contact_force"):
+            raise ValueError(f"member: monitor {self.name!r}: only fluid_force and "
+                             f"contact_force monitors take a member")
+        if self.member is not None and self.body is not None:
+            raise ValueError(f"body: monitor {self.name!r}: give member or body, not both")
+        if self.kind in ("body_position", "body_velocity") and self.body is None:
+            raise ValueError(f"body: monitor {self.name!r} of kind {self.kind!r} needs body, "
+                             f"the name of a [[structure.bodies]] entry")
+        if self.body is not None and self.kind not in ("fluid_force", "contact_force",
+                                                       "body_position", "body_velocity"):
+            raise ValueError(f"body: monitor {self.name!r}: a {self.kind!r} monitor takes no "
+                             f"body")
         if self.kind == "pressure_probe":
             if self.point is None or len(self.point) != scene.scene.dimension:
                 raise ValueError(f"point: monitor {self.name!r} needs a point with "
@@ -128,15 +144,21 @@ class MonitorParams:
             raise ValueError(f"node: monitor {self.name!r} records the reaction at node "
                              f"{self.node}, which has no support; supported nodes: "
                              f"{sorted({s.node for s in scene.structure.supports})}")
+        if self.body is not None and self.body not in {b.name for b in scene.structure.bodies}:
+            raise ValueError(f"body: monitor {self.name!r} names body {self.body!r}; bodies: "
+                             f"{sorted(b.name for b in scene.structure.bodies)}")
+        if self.kind == "contact_force" and scene.structure.contact is None:
+            raise ValueError(f"kind: monitor {self.name!r} records contact forces, but the "
+                             f"scene has no structure.contact")
+        if self.kind in ("fluid_force", "contact_force") and self.member is not None and \
+                self.member not in {m.id for m in scene.structure.members}:
+            raise ValueError(f"member: monitor {self.name!r} names member {self.member}, "
+                             f"which does not exist")
         if self.kind == "fluid_force":
             if scene.participants != ("fluid", "structure"):
                 raise ValueError(f"kind: monitor {self.name!r} records the fluid force on "
                                  f"members, but the scene is not coupled")
-            if self.member is not None and self.member not in {
-                    m.id for m in scene.structure.members}:
-                raise ValueError(f"member: monitor {self.name!r} names member {self.member}, "
-                                 f"which does not exist")
-        if self.kind in _NODE_MONITORS + ("base_shear", "fluid_force"):
+        if self.kind in _NODE_MONITORS + _FORCE_KINDS:
             try:                        # the loads' rule: a fixed out-of-plane DOF records 0
                 check_dof_in_plane(self.dof, scene.dimension)
             except ValueError as e:

@@ -71,7 +71,8 @@ MONITOR_UNITS = {
     "fluid_inside_members": ("1", "1"), "member_penetration": ("dx", "dx"),
     "node_displacement": ("{dof}", "{dof}"), "node_velocity": ("{dof}/s", "{dof}/s"),
     "strain_energy": ("J", "J"), "support_reaction": ("{force}", "{force}"),
-    "base_shear": ("N", "N"), "fluid_force": ("N", "N"),
+    "base_shear": ("N", "N"), "fluid_force": ("N", "N"), "contact_force": ("N", "N"),
+    "body_position": ("m", "m"), "body_velocity": ("m/s", "m/s"),
 }
 TRACE_UNITS = {"step": "1", "phase": "", "process": "", "start": "s", "end": "s"}
 

@@ -22,7 +22,9 @@ import time
 
 import numpy as np
 
+from structure_solver.bodies import lumped_node_mass
 from structure_solver.broken_elements import lumping_map, sent_strain
+from structure_solver.contact.particles import member_rows
 from structure_solver.interface import solver_class
 from structure_solver.member_particles import MemberKinematics, generate_member_particles
 from structure_solver.params import DOFS
@@ -69,6 +71,7 @@ class StructureAdapter:
             self.kin = MemberKinematics(particles=self.particles, model=self.model)
             self.pub = tr.publisher(tr.keys.motion)
             self.sub = tr.subscriber(tr.keys.loads)
+        self._node_mass = lumped_node_mass(self.model)      # body centres of mass
         self.stepper = StructureStepper(self.solver, contact_model(scene, self.model, dt_s))
 
     def meta(self):
@@ -209,6 +212,15 @@ class StructureAdapter:
         if self.coupled:
             self.kin.load_state(st["kinematics"])
 
+    def _elements_of(self, m):
+        """Element rows a fluid_force / contact_force monitor sums over (a member, a body or
+        all)."""
+        if m.member is not None:
+            return self.model.element_member == m.member
+        if m.body is not None:
+            return self.model.element_body == self.model.body_names.index(m.body)
+        return np.ones(self.model.n_elements, dtype=bool)
+
     def monitor(self, name):
         m = next(m for m in self.scene.output.monitors if m.name == name)
         if m.kind in ("node_displacement", "node_velocity"):
@@ -227,10 +239,25 @@ class StructureAdapter:
                 return float(fn()[self.model.node_row(m.node), DOFS.index(m.dof)])
             # the force the frame puts on its supports along dof (minus the reactions' sum)
             return -float(np.sum(fn()[:, DOFS.index(m.dof)]))
+        c = DOFS.index(m.dof) if m.dof else 0
         if m.kind == "fluid_force":
             # sum of the element end loads received this step (eqs 31-32 conserve the force)
-            sel = slice(None) if m.member is None else self.model.element_member == m.member
-            return float(np.sum(self.element_loads[sel, :, DOFS.index(m.dof)]))
+            return float(np.sum(self.element_loads[self._elements_of(m), :, c]))
+        if m.kind == "contact_force":
+            res = self.stepper.last
+            if res is None:
+                return 0.0
+            f = res.stats.member_force[:, c]            # per member row of the frame model
+            rows = np.arange(f.size) if m.member is None and m.body is None else \
+                member_rows(self.model, np.unique(self.model.element_member[self._elements_of(m)]))
+            return float(np.sum(f[rows]))
+        if m.kind in ("body_position", "body_velocity"):
+            b = self.model.body_names.index(m.body)
+            nodes = self.model.node_body == b
+            w = self._node_mass[nodes]
+            arr = (self.model.nodes + self.solver.displacements()[:, :3]
+                   if m.kind == "body_position" else self.solver.velocities()[:, :3])
+            return float(np.sum(w * arr[nodes, c]) / np.sum(w))
         raise ValueError(f"output.monitors: {m.kind!r} is not a structure monitor")
 
     def close(self):

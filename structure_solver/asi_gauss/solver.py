@@ -121,6 +121,8 @@ class AsiGaussSolver(BeamSolver):
         for load, row in zip(m.loads, m.load_rows):
             self._F_ref[6 * row + DOFS.index(load.dof)] += load.value
         self._a0, self._a1 = rayleigh_coefficients(p.damping)
+        self._Md_data = self._mass_damping_data(m)
+        self._Md = self._asm.matrix(self._Md_data)
         Ke = elastic_element_stiffness(self._B0, self._asi_s, self._L0, self._D)
         check_model(m, p, sig0=self._sig0, stiffness=self._asm.matrix(self._asm.assemble(Ke)))
         self._v_start = self.initial_velocities().reshape(-1)
@@ -167,10 +169,24 @@ class AsiGaussSolver(BeamSolver):
         scatter_vectors(self.model.elements, per_element, out)
         return out
 
-    def _tangent(self, cM: float):
-        """Effective tangent on the fixed pattern (one CSR object, data refilled in place)."""
+    def _mass_damping_data(self, m):
+        """The mass matrix that Rayleigh's a0 M term damps: M without the DOFs of free bodies
+        (``[[structure.bodies]]``), whose rigid motion a0 M would brake like a drag on the
+        absolute velocity (a debris block thrown at 3 m/s lost 10 % of its speed in 0.09 s
+        at zeta = 0.02, 5-50 Hz); a body has no DOF coupled to the frame, so this is exact."""
+        body = m.node_body if m.node_body is not None else np.full(m.n_nodes, -1)
+        keep = (body[self._free // 6] < 0).astype(float)
+        M = self._M
+        rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        return self._M_data * keep[rows] * keep[M.indices]
+
+    def _tangent(self, cM: float, cMd: float = 0.0):
+        """Effective tangent on the fixed pattern (one CSR object, data refilled in place):
+        cM M + cMd M_d (the mass-proportional damping, ``_mass_damping_data``) + K."""
         K = self._K
         K.data[:] = 0.0 if cM == 0.0 else cM * self._M_data
+        if cMd != 0.0:
+            K.data += cMd * self._Md_data
         scatter_blocks(self._asm.position, self._buf["Ke"], K.data)
         return K
 
@@ -243,10 +259,10 @@ class AsiGaussSolver(BeamSolver):
         F1 = self.model.external_loads(float(t_next)).reshape(-1)
         F_eff = (ext + self._weight + (1.0 + al) * F1 - al * s0.F)[f]
         st = s0.copy()
-        M, a0c = self._M, self._a0
-        old = (a0c * (M @ s0.v[f]) + s0.fd[f] + s0.q[f]) * al
+        M, Md, a0c = self._M, self._Md, self._a0
+        old = (a0c * (Md @ s0.v[f]) + s0.fd[f] + s0.q[f]) * al
         cK, cD = 1.0 + al, hht.damping_coefficient * self._a1
-        cM = hht.mass_coefficient + a0c * hht.damping_coefficient
+        cM, cMd = hht.mass_coefficient, a0c * hht.damping_coefficient
         v1 = np.zeros_like(s0.v)
         a1 = np.zeros_like(s0.a)
 
@@ -264,10 +280,10 @@ class AsiGaussSolver(BeamSolver):
             q = self._vector(b["f_int"])[f]
             fd = self._vector(b["f_damp"])[f]
             Ma = M @ a1[f]
-            inner = fd + q if a0c == 0.0 else fd + q + a0c * (M @ v1[f])
+            inner = fd + q if a0c == 0.0 else fd + q + a0c * (Md @ v1[f])
             r = F_eff - Ma - (1.0 + al) * inner + old
             ref = max(ref0, _norm(Ma), _norm(q), _norm(fd))
-            return r, ref, (lambda: self._tangent(cM)) if want_K else None, _norm(delta)
+            return r, ref, (lambda: self._tangent(cM, cMd)) if want_K else None, _norm(delta)
 
         res = newton(evaluate=evaluate, correct=lambda dx: self._correct(st, dx),
                      tolerance=self.params.newton_tolerance,
@@ -364,7 +380,7 @@ class AsiGaussSolver(BeamSolver):
     def _initial_acceleration(self, st: FrameState) -> np.ndarray:
         """M a0 = F(0) + weight - q - C v (zero when there is no load at t = 0)."""
         f = self._free
-        rhs = (st.F + self._weight - st.q - st.fd)[f] - self._a0 * (self._M @ st.v[f])
+        rhs = (st.F + self._weight - st.q - st.fd)[f] - self._a0 * (self._Md @ st.v[f])
         if not np.any(rhs):
             return np.zeros(self._free.size)
         from scipy.sparse.linalg import spsolve
