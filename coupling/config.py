@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from fluid_solver.params import FluidParams
 from structure_solver.params import StructureParams, check_dof_in_plane
 
+from .fidelity import PRESETS, apply_fidelity, describe_presets
 from .overrides import apply_overrides, name_origin
 from .schema import ConfigError, build, check_tree, describe, to_dict
 
@@ -39,6 +40,10 @@ class SceneParams:
         "simulated end time [s]; the run takes the whole steps of dt that reach it", gt=0.0))
     dt: float = field(metadata=_m("coupling / fluid time step [s]", gt=0.0))
     gravity: Vec = field(metadata=_m("gravity vector [m/s^2] (2D: y up, 3D: z up)", length="dim"))
+    fidelity: str | None = field(default=None, metadata=_m(
+        "preset of the costly solver keys (laplacian, h_over_dx, PPE and Newton tolerances, "
+        "shifting); none: the defaults (= standard). A key the scene sets wins. Measured: "
+        "README 'Choosing fidelity'", choices=tuple(PRESETS)))
 
     def check(self, scene):
         # the name becomes a path, a command-line argument and a zenoh key expression
@@ -186,6 +191,10 @@ class Scene:
     coupling: CouplingParams = field(default_factory=CouplingParams)
     output: OutputParams = field(default_factory=OutputParams)
     transport: TransportParams = field(default_factory=TransportParams)
+    #: a coupling.fidelity.FidelityRecord, or None: what scene.fidelity set and which of its
+    #: keys the scene kept; not a key of the file (typed object so that the key walks of
+    #: --describe do not take it for a table)
+    fidelity_record: object = field(default=None, init=False, compare=False, repr=False)
 
     # Nested checks see the whole scene; expose the parts they commonly need.
     @property
@@ -357,7 +366,9 @@ def parse_scene(data: dict, *, source: str = "<scene>") -> Scene:
     dim = data["scene"].get("dimension")
     if dim not in (2, 3):
         raise ConfigError(f"scene.dimension: {dim!r} is not allowed; choose 2 or 3")
+    data, record = apply_fidelity(data)
     scene = build(Scene, data, "", dim=dim)
+    object.__setattr__(scene, "fidelity_record", record)   # frozen: set once, here
     check_tree(scene, scene, "")
     return scene
 
@@ -388,13 +399,20 @@ def load_scene(path, *, end_time: float | None = None, overrides=()) -> Scene:
 
 
 def resolved_dict(scene: Scene) -> dict:
-    return to_dict(scene)
+    """The scene as TOML-able data; what ``scene.fidelity`` set and which of its keys the scene
+    kept go as comments under ``[scene]`` (the ``"#"`` entry of ``dumps_toml``)."""
+    data = to_dict(scene)
+    record = data.pop("fidelity_record", None)
+    if record is not None:
+        data["scene"] = {"#": scene.fidelity_record.comments(), **data["scene"]}
+    return data
 
 
 def dumps_toml(data: dict) -> str:
     """Minimal TOML writer for the resolved config (tables, arrays of tables, scalars, arrays).
 
-    Hand-written because the standard library reads TOML but does not write it.
+    Hand-written because the standard library reads TOML but does not write it.  A table's
+    ``"#"`` entry, a list of lines, is written as comments under its header.
     """
     lines: list[str] = []
 
@@ -411,14 +429,15 @@ def dumps_toml(data: dict) -> str:
         return str(v)
 
     def table(prefix: str, d: dict):
-        simple = {k: v for k, v in d.items() if not isinstance(v, dict) and not (
+        simple = {k: v for k, v in d.items() if k != "#" and not isinstance(v, dict) and not (
             isinstance(v, list) and v and all(isinstance(x, dict) for x in v))}
         if prefix:
             lines.append(f"\n[{prefix}]")
+        lines.extend(f"# {c}" for c in d.get("#", ()))
         for k, v in simple.items():
             lines.append(f"{k} = {scalar(v)}")
         for k, v in d.items():
-            if k in simple:
+            if k in simple or k == "#":
                 continue
             sub = f"{prefix}.{k}" if prefix else k
             if isinstance(v, dict):
@@ -438,10 +457,12 @@ def dumps_toml(data: dict) -> str:
 def describe_all() -> str:
     """Every key of a scene file with its default, range and meaning."""
     out = []
-    for f in dataclasses.fields(Scene):
+    for f in (f for f in dataclasses.fields(Scene) if f.init):
         tp = {"scene": SceneParams, "fluid": FluidParams, "structure": StructureParams,
               "coupling": CouplingParams, "output": OutputParams,
               "transport": TransportParams}[f.name]
         out.append(f"[{f.name}]")
         out += ["  " + line for line in describe(tp, f.name)]
+    out.append("[scene.fidelity presets] (keys the scene sets itself win)")
+    out += ["  " + line for line in describe_presets()]
     return "\n".join(out)
