@@ -10,9 +10,14 @@ tests/fluid_solver/test_dam_break.py.  Runs under PySPH's own environment (the o
 PySPH's example puts the column's first particle dx from the wall particles at x = 0, so the wall
 face is at dx/2 and the column is L = (1 + dx) m wide; the front is the largest fluid x + dx/2
 from the wall face, as in our test.  Prints front / K&O - 1 at the K&O times up to t* = 2.5.
+
+``--csv PATH --command "..."`` also writes the whole history, (t*, z/L) per output file, with a
+header of comments (PySPH version, the command that made the output, scheme, dx, dt, date): the
+peer data of tests/data/dam_break_pysph/.
 """
+import argparse
+import datetime
 import glob
-import sys
 
 import numpy as np
 from pysph.solver.utils import load
@@ -36,9 +41,36 @@ def front_history(folder, dx):
     return np.array(hist)
 
 
+def write_csv(path, folder, hist, *, dx, command, scheme="sisph"):
+    """``hist`` as CSV, t* and z/L, under comment lines that say how it was produced."""
+    import pysph
+    files = sorted(glob.glob(f"{folder}/dam_break_2d_*.npz"))
+    dt = float(load(files[-1])["solver_data"]["dt"]) if files else float("nan")
+    head = [f"PySPH {pysph.__version__} 2D dam break (pysph.examples.dam_break_2d through "
+            f"/work/shared/peers/pysph_db2d.py), scheme {scheme}, dx = {dx} m, dt = {dt:g} s",
+            f"column {1 + dx:g} m wide (L), front z = largest fluid x + dx/2 from the wall face "
+            f"at dx/2; t* = t sqrt(2 g / L), g = 9.81",
+            f"produced {datetime.date.today().isoformat()} by: {command}",
+            f"then: benchmarks/pysph_front.py OUT {dx} --csv {path}",
+            "t_star,z_over_L"]
+    with open(path, "w") as fh:
+        fh.write("".join(f"# {line}\n" for line in head))
+        for t, z in hist:
+            fh.write(f"{t:.5f},{z:.5f}\n")
+
+
 def main():
-    folder, dx = sys.argv[1], float(sys.argv[2])
+    ap = argparse.ArgumentParser()
+    ap.add_argument("folder")
+    ap.add_argument("dx", type=float)
+    ap.add_argument("--csv")
+    ap.add_argument("--command", default="(not given)")
+    ap.add_argument("--scheme", default="sisph")
+    a = ap.parse_args()
+    folder, dx = a.folder, a.dx
     hist = front_history(folder, dx)
+    if a.csv:
+        write_csv(a.csv, folder, hist, dx=dx, command=a.command, scheme=a.scheme)
     z = np.interp(KO[:, 0], hist[:, 0], hist[:, 1])
     print(f"PySPH front, {folder} (t* up to {hist[-1, 0]:.2f})")
     print("t*      K&O    PySPH   error")
