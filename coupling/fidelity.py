@@ -20,7 +20,7 @@ from .schema import ConfigError
 PRESETS: dict[str, dict[str, object]] = {
     "draft": {
         "fluid.laplacian": "morris",
-        "fluid.h_over_dx": 1.3,
+        "fluid.h_over_dx": 1.5,        # 1.3 is cheaper but fails the coarse dam break's wall impact
         "fluid.pressure_solver.tolerance": 1e-4,
         "fluid.shifting.enabled": True,
         "structure.newton_tolerance": 1e-6,

@@ -59,15 +59,15 @@ def test_draft_differs_from_the_defaults_and_standard_is_them():
 
 def test_scene_key_wins_and_the_resolved_config_says_so(tmp_path):
     d = scene_data(fidelity="draft")
-    d["fluid"]["h_over_dx"] = 1.5
+    d["fluid"]["h_over_dx"] = 1.3
     d["fluid"].setdefault("pressure_solver", {})["tolerance"] = 1e-7
     s = parse_scene(d)
-    assert s.fluid.h_over_dx == 1.5 and s.fluid.pressure_solver.tolerance == 1e-7
+    assert s.fluid.h_over_dx == 1.3 and s.fluid.pressure_solver.tolerance == 1e-7
     assert s.fluid.laplacian == "morris"                       # set by the preset
-    assert s.fidelity_record.kept["fluid.h_over_dx"] == (1.3, 1.5)
+    assert s.fidelity_record.kept["fluid.h_over_dx"] == (1.5, 1.3)
     assert "fluid.h_over_dx" not in s.fidelity_record.set
     text = dumps_toml(resolved_dict(s))
-    assert "# fidelity 'draft': the scene's fluid.h_over_dx = 1.5 overrides the preset's 1.3" \
+    assert "# fidelity 'draft': the scene's fluid.h_over_dx = 1.3 overrides the preset's 1.5" \
         in text
     assert "# fidelity 'draft': the scene's fluid.pressure_solver.tolerance = 1e-07 overrides " \
            "the preset's 0.0001" in text

@@ -18,9 +18,10 @@ about 5 % slower or faster, t* kept on g) puts it 5.3 % behind or 5.5 % ahead.
 
 Koshizuka & Oka stay documented, not tested as a bound: the model is ahead of the experiment
 by more than issue 3's 8 %, as the peer is.  Measured front / K&O - 1 at t* = 0.38, 0.77, 1.15,
-1.54, 1.94, 2.32 with this inviscid free-slip model: L/dx = 20: -2.4, +7.2, +11.3, +10.1,
-+13.9, +16.2 %; L/dx = 40 (an earlier measurement): -0.4, +9.7, +13.7, +11.4, +15.7, +19.0 %; PySPH SISPH at L/dx = 51:
--1.9, +7.6, +12.1, +11.0, +15.0, +18.2 %.  The front is converged in dx to ~1 % (so the gap is
+1.54, 1.94, 2.32 with this inviscid free-slip model: L/dx = 20:
+-2.4, +7.2, +11.3, +10.1, +13.9, +16.2 %; L/dx = 40 (an earlier measurement): -0.4, +9.7,
++13.7, +11.4, +15.7, +19.0 %; PySPH SISPH at L/dx = 51: -1.9, +7.6, +12.1, +11.0, +15.0, +18.2 %.
+The front is converged in dx to ~1 % (so the gap is
 not an O(dx) error such as p = 0 on the surface particles' centres, dx/2 inside the fluid) and
 insensitive (< 1 %) to every numerical setting tried at L/dx = 20: shifting off, Laplacian
 morris, no pressure clipping, surface threshold 0.9, h/dx = 2, CFL 0.1; the tongue is 3-4
