@@ -33,6 +33,11 @@ def free_members(model) -> np.ndarray:
     return np.array([int(group[k]) not in supported_group for k in range(n)], dtype=bool)
 
 
+#: an initial overlap below this fraction of the spacing counts as touching (coordinates
+#: like 0.03 - 0.025 leave 1e-16 of rounding)
+TOUCHING = 1e-9
+
+
 def check_initial_overlap(contact: ContactModel) -> None:
     """Raise ``ValueError("structure.contact: ...")`` if a free body starts in contact."""
     p = contact.particles
@@ -41,7 +46,8 @@ def check_initial_overlap(contact: ContactModel) -> None:
     contact.grid.fill(x)
     contact._pass(0, x, v, contact.member_mass)
     free = free_members(contact.model)
-    bad = np.flatnonzero((contact._count > 0) & free[p.member_index])
+    # touching is allowed (a block set on the floor): overlaps of rounding size are not
+    bad = np.flatnonzero((contact._pen > TOUCHING) & free[p.member_index])
     if bad.size == 0:
         return
     i = int(bad[np.argmax(contact._pen[bad])])
