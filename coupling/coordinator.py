@@ -385,7 +385,7 @@ class Coordinator:
                     + c["volume_correction_seconds"])
         counted = self.step - 1 if self.step > 1 else self.step
         total = {k: sum(q.get(k, 0.0) for q in self.busy.values())
-                 for k in ("fluid_step", "structure_step")}
+                 for k in ("fluid_step", "structure_step", "contact")}
         return {"steps_measured": counted, "step_seconds": step,
                 "critical_process": crit,
                 "exchange_seconds": c["idle_seconds"] + c["exchange_seconds"],
@@ -395,6 +395,7 @@ class Coordinator:
                 "volume_correction_seconds": c["volume_correction_seconds"],
                 "fluid_step_seconds": total["fluid_step"],
                 "structure_step_seconds": total["structure_step"],
+                "contact_seconds": total["contact"],          # of the structure step
                 "other_seconds": c["other_seconds"],
                 "output_seconds": self.output_seconds,
                 "processes": procs,

@@ -12,6 +12,7 @@ restitution errors of the lagged (s = 0), half-step (s = 1/2) and this predictio
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,7 @@ class StructureStepper:
         self.prediction = float(prediction)
         self.last: ContactResult | None = None
         self.substep = 0
+        self.contact_seconds = 0.0           # wall time in contact_loads (the cost split)
         if contact is not None:
             self.kin = contact.kinematics()
             self._nodes0 = solver.model.nodes
@@ -90,7 +92,9 @@ class StructureStepper:
         for k in range(substeps):
             load = external_nodal
             if self.contact is not None:
+                c0 = time.perf_counter()
                 res = self.contact_loads(dt)
+                self.contact_seconds += time.perf_counter() - c0
                 self.last = res
                 self._check(res, t_start + k * dt)
                 load = external_nodal + res.nodal

@@ -124,9 +124,10 @@ class StructureAdapter:
                                                   self.n_nodes)
                 timing["exchange"] += c1 - c0
                 timing["mapping"] += time.perf_counter() - c1
-            c0 = time.perf_counter()
+            c0, k0 = time.perf_counter(), self.stepper.contact_seconds
             self._advance(step, t)
             timing["structure_step"] = time.perf_counter() - c0
+            timing["contact"] = self.stepper.contact_seconds - k0    # part of structure_step
             broken = np.asarray(self.solver.element_broken(), dtype=bool)
             events = self._events(step, t, broken)
             if self.coupled:
