@@ -102,7 +102,7 @@ class Coordinator:
         self.ahead = None             # the fluid's request of the next step, sent ahead
         self.open_row = None          # (step, t, values): monitors waiting for the fluid's
         self.trace: list[tuple] = []
-        self._trace_written = 0
+        self.phase_count: dict[str, int] = defaultdict(int)     # phases run, for summary
         self.t_start = time.perf_counter()
         self.phase_time = defaultdict(float)
         self.process_time = defaultdict(float)
@@ -202,8 +202,7 @@ class Coordinator:
         sent = [(p, self.tr.send(p, msg, timeout=self._timeout(step))) for p in self.parts]
         states = {p: self.tr.collect(pending, expect="ack").body["state"] for p, pending in sent}
         self.out.flush_monitors()
-        self.out.write_trace(self.trace[self._trace_written:])
-        self._trace_written = len(self.trace)
+        self._flush_trace()
         ckpt.write_checkpoint(self.run_dir, step, self.record(step, t), states,
                               self.scene.output.checkpoint_keep)
         self.checkpoints_written.append(step)
@@ -227,8 +226,7 @@ class Coordinator:
         for p, pending in sent:
             self.out.write_frame(p, step, t, self.tr.collect(pending, expect="ack").body
                                  .get("fields", {}))
-        self.out.write_trace(self.trace[self._trace_written:])
-        self._trace_written = len(self.trace)
+        self._flush_trace()
 
     def _dispatch(self, proc, phase, step, names):
         """Send one phase request; ``_collect`` takes its acknowledgement."""
@@ -241,6 +239,7 @@ class Coordinator:
     def _collect(self, job, which, values):
         rep = self.tr.collect(job.pending, expect="ack")
         w1 = time.perf_counter()
+        self.phase_count[job.phase] += 1
         self.trace.append((job.step, job.phase, job.proc, job.w0 - self.t_start,
                            w1 - self.t_start))
         self.phase_time[job.phase] += w1 - job.w0
@@ -437,10 +436,14 @@ class Coordinator:
             except Exception as e:  # a partner that is already gone cannot be stopped politely
                 print(f"warning: could not stop {p!r} cleanly: {e}", flush=True)
 
+    def _flush_trace(self):
+        """Write the trace rows gathered since the last flush and drop them from memory (a
+        10^5-step run would otherwise hold 3 x 10^5 rows)."""
+        self.out.write_trace(self.trace)
+        self.trace.clear()
+
     def summary(self, status: str, reason: str) -> dict:
-        n_phase = defaultdict(int)
-        for _, phase, _, _, _ in self.trace:
-            n_phase[phase] += 1
+        n_phase = self.phase_count
         return {
             "status": status, "reason": reason, "scene": self.scene.scene.name,
             "run_id": self.run_id, "steps": self.step, "steps_planned": self.scene.n_steps,
@@ -546,7 +549,7 @@ def main(argv=None) -> int:
     finally:
         if coord is not None:
             coord.flush_monitors()
-            output.write_trace(coord.trace[coord._trace_written:])
+            coord._flush_trace()
             summary = coord.summary(status, reason)
         else:
             summary = {"status": status, "reason": reason, "steps": 0}
