@@ -32,6 +32,11 @@ SPLIT = {"displacement": ("displacement", "rotation"),
          "element_section_forces": ("element_section_force", "element_section_moment")}
 
 
+#: monitor kinds that need options (given below) or a scene with contact or free bodies
+NEEDS_OPTIONS = ("pressure_probe", "support_reaction", "base_shear", "fluid_force",
+                 "contact_force", "body_position", "body_velocity")
+
+
 def _scene(dim, tmp_path):
     data = tomllib.loads((ROOT / f"configs/hydrostatic_bending_beam_{dim}d.toml").read_text())
     data["fluid"]["dx"] = 0.02 if dim == 2 else 0.025
@@ -41,7 +46,10 @@ def _scene(dim, tmp_path):
     probe = [0.05] * dim
     data["output"]["monitors"] = [
         {"name": k, "kind": k} for k in MONITOR_KINDS if not k.startswith("node_")
-        and k != "pressure_probe"] + [
+        and k not in NEEDS_OPTIONS] + [
+        {"name": "support_reaction", "kind": "support_reaction", "node": 1, "dof": "ux"},
+        {"name": "base_shear", "kind": "base_shear", "dof": "ux"},
+        {"name": "fluid_force", "kind": "fluid_force", "dof": "ux"},
         {"name": "probe", "kind": "pressure_probe", "point": probe},
         {"name": "tip_ux", "kind": "node_displacement", "node": 2, "dof": "ux"},
         {"name": "tip_vrz" if dim == 2 else "tip_vry", "kind": "node_velocity", "node": 2,
