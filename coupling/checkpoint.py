@@ -186,9 +186,10 @@ def checkpoint_name(step: int) -> str:
 
 
 def write_checkpoint(run_dir: str, step: int, record: dict, states: dict[str, dict],
-                     keep: int) -> str:
+                     keep: int, during=None) -> str:
     """Write the checkpoint of ``step`` atomically (module docstring), keep the last ``keep``;
-    returns its folder."""
+    returns its folder.  ``during``: called once the state files are in the temporary folder
+    (the fault hook's checkpoint fault, coupling/faults.py)."""
     root = os.path.join(run_dir, FOLDER)
     os.makedirs(root, exist_ok=True)
     final = os.path.join(root, checkpoint_name(step))
@@ -197,6 +198,8 @@ def write_checkpoint(run_dir: str, step: int, record: dict, states: dict[str, di
     os.makedirs(tmp)
     for name, state in states.items():
         save_state(os.path.join(tmp, f"{name}.npz"), state)
+    if during is not None:
+        during()
     with open(os.path.join(tmp, RECORD), "w") as fh:
         json.dump({**record, "format": FORMAT, "step": step,
                    "processes": sorted(states)}, fh, indent=1)

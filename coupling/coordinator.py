@@ -38,6 +38,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 from . import checkpoint as ckpt
+from . import faults
 from .config import Scene, dumps_toml, resolved_dict
 from .output import RunOutput, monitor_unit, write_summary
 from .participant import PARTNER_FAILED, install_sigterm
@@ -82,8 +83,12 @@ class _Job:
 class Coordinator:
     def __init__(self, *, scene: Scene, run_id: str, transport: Transport, output: RunOutput,
                  run_dir: str | None = None, restart: ckpt.Checkpoint | None = None,
-                 launch: dict | None = None):
+                 launch: dict | None = None, fault=None):
         self.scene = scene
+        #: the test hook of coupling/faults.py (off by default)
+        self.fault = fault if fault is not None else faults.from_env("coordinator")
+        #: what the coordinator is doing, for the message of an error of its own
+        self.doing = 'starting'
         self.run_dir = run_dir
         self.restart = restart
         self.launch = launch or {}
@@ -135,6 +140,8 @@ class Coordinator:
         tp = self.scene.transport
         self.tr.wait_alive(self.parts, tp.handshake_timeout,
                            check=lambda: self.tr.raise_if_lost(self.parts))
+        self.doing = "sending 'hello'"
+        self.fault.at("hello", 0)
         for p in self.parts:
             self.meta[p] = self._request(p, self._msg("hello", 0, 0.0), tp.handshake_timeout,
                                          expect="meta").body
@@ -144,6 +151,8 @@ class Coordinator:
                                     f"scene.dimension is {self.scene.dimension}")
         # Static metadata goes once: the fluid learns the member particles of the structure.
         partner = {"fluid": "structure", "structure": "fluid"}
+        self.doing = "sending 'setup'"
+        self.fault.at("setup", 0)
         for p in self.parts:
             other = partner[p]
             body = self.meta[other].get("static", {}) if other in self.meta else {}
@@ -198,14 +207,17 @@ class Coordinator:
         """Ask every process for its state (phase ``checkpoint``) and write them with the
         coordinator's record, atomically (``checkpoint.write_checkpoint``)."""
         w0 = time.perf_counter()
+        self.doing = f"asking for the checkpoint states of step {step}"
         msg = self._msg("phase", step, t, {"phase": "checkpoint"})
         sent = [(p, self.tr.send(p, msg, timeout=self._timeout(step))) for p in self.parts]
         states = {p: self.tr.collect(pending, expect="ack").body["state"] for p, pending in sent}
+        self.doing = f"writing the checkpoint of step {step}"
         self.out.flush_monitors()
         self.out.write_trace(self.trace[self._trace_written:])
         self._trace_written = len(self.trace)
         ckpt.write_checkpoint(self.run_dir, step, self.record(step, t), states,
-                              self.scene.output.checkpoint_keep)
+                              self.scene.output.checkpoint_keep,
+                              during=lambda: self.fault.at("checkpoint", step))
         self.checkpoints_written.append(step)
         self.last_checkpoint_wall = time.perf_counter()
         self.checkpoint_seconds += self.last_checkpoint_wall - w0
@@ -222,23 +234,29 @@ class Coordinator:
     def write_output(self, step, t):
         if not self.scene.output.fields:
             return
+        self.doing = f"writing the output of step {step}"
         msg = self._msg("phase", step, t, {"phase": "output"})
         sent = [(p, self.tr.send(p, msg, timeout=self._timeout(step))) for p in self.parts]
-        for p, pending in sent:
+        for i, (p, pending) in enumerate(sent):
             self.out.write_frame(p, step, t, self.tr.collect(pending, expect="ack").body
                                  .get("fields", {}))
+            if i == 0:   # the hook's fault in the middle of the frame writes
+                self.fault.at("output", step)
         self.out.write_trace(self.trace[self._trace_written:])
         self._trace_written = len(self.trace)
 
     def _dispatch(self, proc, phase, step, names):
         """Send one phase request; ``_collect`` takes its acknowledgement."""
         w0 = time.perf_counter()
+        self.doing = f"sending 'phase' {phase} of step {step}"
+        self.fault.at(phase, step)
         pending = self.tr.send(proc, self._msg("phase", step, step * self.scene.scene.dt,
                                                {"phase": phase, "monitors": names}),
                                timeout=self._timeout(step))
         return _Job(proc=proc, phase=phase, step=step, pending=pending, w0=w0)
 
     def _collect(self, job, which, values):
+        self.doing = f"waiting for 'phase' {job.phase} of step {job.step}"
         rep = self.tr.collect(job.pending, expect="ack")
         w1 = time.perf_counter()
         self.trace.append((job.step, job.phase, job.proc, job.w0 - self.t_start,
@@ -420,7 +438,8 @@ class Coordinator:
         else:
             self.write_output(0, 0.0)
         for step in range(self.step0 + 1, self.scene.n_steps + 1):
-            _fault_hook(step)
+            self.doing = f"starting step {step}"
+            self.fault.at("step", step)
             self.run_step(step)
             self.progress()
         self.progress(force=True)
@@ -465,22 +484,11 @@ def _numba_threads():
     return numba_threads()
 
 
-#: test hook (off by default): ``PMSFSI_TEST_KILL_AT_STEP=N`` makes the coordinator kill itself
-#: with SIGKILL as step N starts, a crash at a chosen step for the restart tests
-KILL_AT_STEP = "PMSFSI_TEST_KILL_AT_STEP"
-
-
-def _fault_hook(step):
-    at = os.environ.get(KILL_AT_STEP)
-    if at and int(at) == step:
-        import signal
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
 def main(argv=None) -> int:
     from .cli import coordinator_args
     args, scene, endpoints, run_id = coordinator_args(argv)
     install_sigterm()
+    fault = faults.from_env("coordinator")   # the test hook (coupling/faults.py), off by default
     restart, restart_note = None, None
     if args.restart:
         try:
@@ -514,7 +522,8 @@ def main(argv=None) -> int:
     try:
         with Transport(name="coordinator", run_id=run_id, endpoints=endpoints) as tr:
             coord = Coordinator(scene=scene, run_id=run_id, transport=tr, output=output,
-                                run_dir=args.out, restart=restart, launch=launch)
+                                run_dir=args.out, restart=restart, launch=launch,
+                                fault=fault)
             if restart_note is not None:
                 coord.restarts.append(restart_note)
                 output.record_restart(coord.restarts)
@@ -538,9 +547,15 @@ def main(argv=None) -> int:
                 sig = "SIGINT" if isinstance(e, KeyboardInterrupt) else "SIGTERM"
                 status, reason, code = "interrupted", f"stopped by a signal ({sig})", 130
                 coord.stop_all("error", "interrupted")
+            except Exception as e:  # an error of the coordinator's own: stop the others too
+                status, reason, code = "error", f"{type(e).__name__}: {e}", 1
+                print(f"ERROR: {reason} (the coordinator was {coord.doing})", flush=True)
+                coord.stop_all("error", f"the coordinator failed: {reason}")
+                raise
     except Exception as e:
-        status, reason, code = "error", f"{type(e).__name__}: {e}", 1
-        print(f"ERROR: {reason}", flush=True)
+        if code == 0:   # not yet said (above)
+            status, reason, code = "error", f"{type(e).__name__}: {e}", 1
+            print(f"ERROR: {reason}", flush=True)
         raise
     finally:
         if coord is not None:

@@ -20,6 +20,7 @@ import sys
 import time
 import traceback
 
+from . import faults
 from .protocol import Message, ProtocolError, decode
 from .transport import Endpoints, PeerLost, Superseded, Transport
 
@@ -49,6 +50,7 @@ def run_participant(*, name: str, run_id: str, endpoints: Endpoints, make_adapte
                     handshake_timeout: float, idle_timeout: float) -> int:
     """Serve control requests until ``stop``; returns the process exit code."""
     install_sigterm()
+    fault = faults.from_env(name)   # the test hook (coupling/faults.py), off by default
     adapter = None
     with Transport(name=name, run_id=run_id, endpoints=endpoints) as tr:
         ctrl = tr.queryable(tr.keys.ctrl(name))
@@ -56,14 +58,23 @@ def run_participant(*, name: str, run_id: str, endpoints: Endpoints, make_adapte
         tr.announce()
         log(name, f"ready (pid {os.getpid()})")
         try:
-            return _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout)
+            return _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault)
         finally:
             adapter.close()
 
 
-def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
+def _gone(name, last_request) -> int:
+    """The coordinator is gone: say so with the last request this process had (which tells
+    how far the coordinator got), and stop."""
+    log(name, "ERROR: the coordinator disappeared; stopping"
+        + (f" (the last request was {last_request})" if last_request else ""))
+    return PARTNER_FAILED
+
+
+def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> int:
     seen_coordinator = False
     last = time.monotonic()
+    last_request = None   # "'phase' fluid_1_5 of step 9, answered": for the messages
     while True:
         try:
             query = ctrl.get(timeout=0.05)
@@ -73,8 +84,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             try:
                 tr.raise_if_lost(("coordinator",))
             except PeerLost:
-                log(name, "ERROR: the coordinator disappeared; stopping")
-                return PARTNER_FAILED
+                return _gone(name, last_request)
             waited = time.monotonic() - last
             limit = idle_timeout if seen_coordinator else handshake_timeout
             if waited > limit:
@@ -90,7 +100,14 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             tr.reply_error(query, str(e))
             log(name, f"ERROR: {e}")
             return 5
+        what = msg.body.get("phase", msg.type) if msg.type == "phase" else msg.type
+        last_request = f"{msg.type!r}" + (f" {what}" if msg.type == "phase" else "") + \
+            f" of step {msg.step}, not answered"
         try:
+            # a fault of the hook fires as the phase starts; in the output and checkpoint
+            # phases once the fields or the state are computed, before the reply
+            if what not in ("output", "checkpoint"):
+                fault.at(what, msg.step)
             if msg.type == "hello":
                 reply = Message(type="meta", src=name, step=msg.step, t=msg.t, body=adapter.meta())
             elif msg.type == "setup":
@@ -103,6 +120,8 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
                 t0 = time.perf_counter()
                 body = adapter.phase(msg.body["phase"], msg.step, msg.t,
                                      msg.body.get("monitors", []))
+                if what in ("output", "checkpoint"):
+                    fault.at(what, msg.step)
                 t1 = time.perf_counter()
                 # perf_counter is CLOCK_MONOTONIC, shared by the processes of one host: the
                 # coordinator splits the round trip into request and reply latency with it
@@ -121,8 +140,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
             # the partner's failure, sends the stop (unless it is the one that is gone)
             tr.reply_error(query, f"{type(e).__name__}: {e}")
             if not tr.alive("coordinator"):
-                log(name, "ERROR: the coordinator disappeared; stopping")
-                return PARTNER_FAILED
+                return _gone(name, last_request)
             log(name, f"phase {msg.body.get('phase', msg.type)} of step {msg.step} given up: {e}")
             continue
         except Exception as e:
@@ -130,9 +148,10 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout) -> int:
                 raise SystemExit(terminated) from None
             reason = f"{type(e).__name__}: {e}"
             tr.reply_error(query, reason)
-            log(name, "ERROR: " + reason)
+            log(name, f"ERROR in {last_request.removesuffix(', not answered')}: {reason}")
             if not isinstance(e, (ValueError, RuntimeError, ArithmeticError)):
                 traceback.print_exc(file=sys.stdout)  # an unexpected error: show where
                 sys.stdout.flush()
             return 1
         tr.reply(query, reply)
+        last_request = last_request.replace("not answered", "answered")

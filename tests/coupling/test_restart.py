@@ -24,7 +24,7 @@ import pytest
 
 from coupling import checkpoint as ckpt
 from coupling.config import load_scene
-from coupling.coordinator import KILL_AT_STEP
+from coupling.faults import ENV as FAULT
 from coupling.schema import ConfigError
 from structure_solver.asi_gauss.solver import AsiGaussSolver
 from structure_solver.interface import BeamSolver
@@ -41,7 +41,7 @@ SET_3D = ["--end-time", "0.015", "--set", "fluid.dx=0.05", "--set", "output.inte
 
 
 def launch(*args, env=None, timeout=600):
-    environ = {k: v for k, v in os.environ.items() if k != KILL_AT_STEP}
+    environ = {k: v for k, v in os.environ.items() if k != FAULT}
     environ.update(env or {})
     return subprocess.run([sys.executable, str(ROOT / "launch.py"), *map(str, args), "--quiet"],
                           capture_output=True, text=True, timeout=timeout, env=environ)
@@ -88,7 +88,7 @@ def kill_and_restart(tmp_path, scene, sets, n_steps, every):
     seed = random.randrange(10**6)
     kill = random.Random(seed).randrange(every + 1, n_steps)
     print(f"seed {seed}: SIGKILL at step {kill}")
-    r = launch(scene, "--out", run, *sets, env={KILL_AT_STEP: str(kill)})
+    r = launch(scene, "--out", run, *sets, env={FAULT: f"coordinator:step:{kill}:kill"})
     assert r.returncode != 0 and "killed by signal 9" in r.stdout + r.stderr, r.stdout
     names = ckpt.complete_checkpoints(run)
     assert names and int(names[-1]) == (kill - 1) // every * every
