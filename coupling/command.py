@@ -125,7 +125,8 @@ def launch(scene_path: str | None, *, out: str | None = None, end_time: float | 
             if s.get("status") != "ok" and code == 0:
                 code = 1
         if code != 0:
-            sup.note(f"run failed: {sup.failure or 'see the log above'}", stream=sys.stderr)
+            sup.note(f"run failed: {sup.failure or 'see the log above'}"
+                     + (f" ({sup.context})" if sup.context else ""), stream=sys.stderr)
     finally:
         sup.close_log()
     return code

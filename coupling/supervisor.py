@@ -11,7 +11,14 @@ whose participant failed) is a consequence: a process that failed for a reason o
 named instead.  The others' exits are mentioned in one line.  A process that does not answer
 (hung, or stopped by SIGSTOP) fails no exit of its own: the coordinator, which stops the run
 for it, names it in a ``BLAME <name> <what happened>`` line, and with only consequences seen,
-the process named there is blamed as hung if it is still running.
+the process named there is blamed as hung if it is still running.  A coordinator that does
+not answer is seen by the participants, which lose its Zenoh session and exit with
+``PARTNER_FAILED``: with only those exits seen and the coordinator still running after
+``CAUSE_WAIT``, it is named as hung.
+
+``context`` adds where the named process was, as the others saw it: the coordinator's
+``BLAME`` text for a participant that exited on its own (killed, or its error: which request),
+the participants' last requests for the coordinator.
 
 SIGTERM (``interrupt_on``) stops the run like Ctrl-C: every process is stopped and ``wait``
 returns 128 + the signal's number (130 for SIGINT, 143 for SIGTERM).
@@ -93,6 +100,7 @@ class Supervisor:
         self._hinted = False
         self.failure: str | None = None
         self.blame: tuple[str, str] | None = None   # (process, what happened): a BLAME line
+        self.context: str | None = None   # where the failed process was (module docstring)
 
     # -- output -------------------------------------------------------------------------
     def _log(self, text: str):
@@ -260,6 +268,11 @@ class Supervisor:
                         # only consequences, and the one the coordinator blames still runs
                         name, how = self.blame[0], f"{self.blame[1]}; it is still running " \
                                                    f"(hung): stopped"
+                    elif (codes[name] == PARTNER_FAILED and name != primary
+                          and codes.get(primary, 0) is None):
+                        # the participants lost the coordinator's session, which still runs
+                        name, how = primary, ("did not answer: the participants lost its Zenoh "
+                                              "session; it is still running (hung): stopped")
                     self._report_failure(name, codes[name], how)
                     # let the coordinator finish its output if it is still alive: it sees the
                     # failure and stops the others itself (stopped first, a participant failed
@@ -278,6 +291,7 @@ class Supervisor:
                     self.terminate_all()
                     self._join_readers()
                     self._report_others(name)
+                    self.context = self._context(name, how, primary)
                     return 1
                 if codes.get(primary) == 0:
                     t_end = time.monotonic() + finish_timeout
@@ -340,6 +354,19 @@ class Supervisor:
         tail = "\n".join(f"    {line}" for line in proc.tail) or "    (no output)"
         self.failure = f"process {name!r} {how}"
         self._emit(f"FAILED: process {name!r} {how}. Last log lines:\n{tail}")
+
+    def _context(self, name: str, how: str | None, primary: str) -> str | None:
+        """Where ``name`` was when it failed, as the others saw it (module docstring)."""
+        if name != primary:
+            if how is None and self.blame is not None and self.blame[0] == name:
+                return f"as the coordinator saw it: {name} {self.blame[1]}"
+            return None
+        seen = []
+        for n, p in self.procs.items():
+            line = next((x for x in reversed(p.tail) if "(the last request was " in x), None)
+            if n != name and line is not None:
+                seen.append(f"{n} {line.rsplit('(the last request was ', 1)[1].rstrip(')')}")
+        return "its last requests: " + "; ".join(seen) if seen else None
 
     def _report_others(self, name: str):
         """One line on the processes besides the one named that did not exit 0."""

@@ -196,10 +196,11 @@ class Transport:
                     err = decode(raw, run_id=self.run_id, where=pending.key)
                 except ProtocolError:  # an error from zenoh itself, e.g. b"Timeout"
                     if raw.strip().lower() != b"timeout":
-                        raise RemoteError(pending.target, raw.decode(errors="replace")) from None
+                        raise RemoteError(pending.target, raw.decode(errors="replace"),
+                                          _what(pending.msg)) from None
                     timed_out = True
                     break
-                raise RemoteError(pending.target, err.body.get("reason", "?"))
+                raise RemoteError(pending.target, err.body.get("reason", "?"), _what(pending.msg))
         if got is None:
             raise self._no_reply(pending, timed_out)
         return got
@@ -212,7 +213,7 @@ class Transport:
         same moment, so ``alive`` cannot tell (it said "alive" for a process killed by
         SIGKILL).  ``waited`` is counted to now, when the reply is collected: an upper bound."""
         who, msg = pending.target, pending.msg
-        what = f"{msg.type!r} {msg.body.get('phase', '')}".rstrip() + f" of step {msg.step}"
+        what = _what(msg)
         waited = time.monotonic() - pending.t0
         if timed_out or waited >= pending.timeout:
             limit = ("" if msg.type == "stop" else
@@ -283,6 +284,11 @@ class Transport:
         return msg
 
 
+def _what(msg: Message) -> str:
+    """A request as the messages name it: "'phase' fluid_1_5 of step 9"."""
+    return f"{msg.type!r} {msg.body.get('phase', '')}".rstrip() + f" of step {msg.step}"
+
+
 @dataclass
 class Pending:
     """A control request in flight (``Transport.send``)."""
@@ -295,7 +301,8 @@ class Pending:
 
 
 class RemoteError(RuntimeError):
-    def __init__(self, who: str, reason: str):
-        super().__init__(f"process {who!r} failed: {reason}")
+    """An error reply: ``who`` failed ``what`` (the request) for ``reason``."""
+    def __init__(self, who: str, reason: str, what: str | None = None):
+        super().__init__(f"process {who!r} failed: {reason}" + (f" (in {what})" if what else ""))
         self.who = who
         self.reason = reason
