@@ -19,10 +19,11 @@ import signal
 import sys
 import time
 import traceback
+from dataclasses import dataclass
 
 from . import faults
 from .protocol import Message, ProtocolError, decode
-from .transport import Endpoints, PeerLost, Superseded, Transport
+from .transport import Endpoints, PartnerTimeout, PeerLost, Superseded, Transport
 
 #: exit code of a process that stops because another one failed or disappeared (a participant
 #: whose coordinator is gone, the coordinator whose participant failed): the supervisor blames
@@ -42,6 +43,13 @@ def install_sigterm():
     signal.signal(signal.SIGTERM, _handler)
 
 
+@dataclass
+class LastRequest:
+    """The last request this process had, as its messages say it: "'phase' fluid_1_5 of step
+    9, answered"; it tells how far a coordinator that disappeared got."""
+    text: str | None = None
+
+
 def log(name: str, text: str):
     print(text, flush=True)
 
@@ -57,13 +65,18 @@ def run_participant(*, name: str, run_id: str, endpoints: Endpoints, make_adapte
         adapter = make_adapter(tr)
         tr.announce()
         log(name, f"ready (pid {os.getpid()})")
+        last = LastRequest()
         try:
-            return _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault)
+            return _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault, last)
+        except SystemExit:
+            if terminated is not None and last.text:
+                log(name, f"stopped by the launcher (the last request was {last.text})")
+            raise
         finally:
             adapter.close()
 
 
-def _gone(name, last_request) -> int:
+def _gone(name, last_request: str | None) -> int:
     """The coordinator is gone: say so with the last request this process had (which tells
     how far the coordinator got), and stop."""
     log(name, "ERROR: the coordinator disappeared; stopping"
@@ -71,10 +84,10 @@ def _gone(name, last_request) -> int:
     return PARTNER_FAILED
 
 
-def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> int:
+def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault,
+           req: LastRequest) -> int:
     seen_coordinator = False
     last = time.monotonic()
-    last_request = None   # "'phase' fluid_1_5 of step 9, answered": for the messages
     while True:
         try:
             query = ctrl.get(timeout=0.05)
@@ -84,7 +97,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> i
             try:
                 tr.raise_if_lost(("coordinator",))
             except PeerLost:
-                return _gone(name, last_request)
+                return _gone(name, req.text)
             waited = time.monotonic() - last
             limit = idle_timeout if seen_coordinator else handshake_timeout
             if waited > limit:
@@ -101,7 +114,7 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> i
             log(name, f"ERROR: {e}")
             return 5
         what = msg.body.get("phase", msg.type) if msg.type == "phase" else msg.type
-        last_request = f"{msg.type!r}" + (f" {what}" if msg.type == "phase" else "") + \
+        req.text = f"{msg.type!r}" + (f" {what}" if msg.type == "phase" else "") + \
             f" of step {msg.step}, not answered"
         try:
             # a fault of the hook fires as the phase starts; in the output and checkpoint
@@ -134,13 +147,14 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> i
                 if status != "ok":  # another process failed; this one did nothing wrong
                     log(name, f"stopping: {msg.body.get('reason', status)}")
                 return 0
-        except (Superseded, PeerLost) as e:
-            # waiting for a partner's data when the coordinator moved on (to stop the run) or
-            # the partner died: this process did nothing wrong; the coordinator, which saw
-            # the partner's failure, sends the stop (unless it is the one that is gone)
+        except (Superseded, PeerLost, PartnerTimeout) as e:
+            # waiting for a partner's data when the coordinator moved on (to stop the run), the
+            # partner died or its data did not come in time (it hangs): this process did
+            # nothing wrong; the coordinator, which sees the partner's failure, sends the stop
+            # (unless it is the one that is gone)
             tr.reply_error(query, f"{type(e).__name__}: {e}")
             if not tr.alive("coordinator"):
-                return _gone(name, last_request)
+                return _gone(name, req.text)
             log(name, f"phase {msg.body.get('phase', msg.type)} of step {msg.step} given up: {e}")
             continue
         except Exception as e:
@@ -148,10 +162,10 @@ def _serve(name, tr, ctrl, adapter, handshake_timeout, idle_timeout, fault) -> i
                 raise SystemExit(terminated) from None
             reason = f"{type(e).__name__}: {e}"
             tr.reply_error(query, reason)
-            log(name, f"ERROR in {last_request.removesuffix(', not answered')}: {reason}")
+            log(name, f"ERROR in {req.text.removesuffix(', not answered')}: {reason}")
             if not isinstance(e, (ValueError, RuntimeError, ArithmeticError)):
                 traceback.print_exc(file=sys.stdout)  # an unexpected error: show where
                 sys.stdout.flush()
             return 1
         tr.reply(query, reply)
-        last_request = last_request.replace("not answered", "answered")
+        req.text = req.text.replace("not answered", "answered")

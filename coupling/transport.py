@@ -37,6 +37,12 @@ class PeerLost(RuntimeError):
         self.who = who
 
 
+class PartnerTimeout(TransportTimeout):
+    """A partner's data message did not come in time (``receive``): the partner is slow or
+    hung, not the process that waited; the coordinator, which waits for the partner's reply,
+    names it."""
+
+
 class Superseded(RuntimeError):
     """A new control request arrived while this process waited for a partner's data: the
     coordinator has given up on the phase (it sends a process one request at a time), most
@@ -274,8 +280,8 @@ class Transport:
                     raise Superseded(f"stopped waiting for the {expect!r} message of step {step} "
                                      f"from {partner}: the coordinator sent a new request")
                 if time.monotonic() > t_end:
-                    raise TransportTimeout(f"no {expect!r} message from {partner} for step {step} "
-                                           f"within {timeout:.0f} s") from None
+                    raise PartnerTimeout(f"no {expect!r} message from {partner} for step {step} "
+                                         f"within {timeout:.0f} s", partner) from None
         msg = decode(data, run_id=self.run_id, expect=expect, where=where)
         if msg.step != step:
             raise ProtocolError(f"{expect!r} message on {where} is for step {msg.step}, "
