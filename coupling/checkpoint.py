@@ -194,7 +194,9 @@ def write_checkpoint(run_dir: str, step: int, record: dict, states: dict[str, di
     os.makedirs(root, exist_ok=True)
     final = os.path.join(root, checkpoint_name(step))
     tmp = os.path.join(root, f".{checkpoint_name(step)}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    for name in os.listdir(root):   # what a write cut short left (one coordinator per run)
+        if (name.startswith(".") and ".tmp" in name) or ".old" in name:
+            shutil.rmtree(os.path.join(root, name), ignore_errors=True)
     os.makedirs(tmp)
     for name, state in states.items():
         save_state(os.path.join(tmp, f"{name}.npz"), state)
