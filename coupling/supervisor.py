@@ -80,6 +80,7 @@ class Proc:
     reader: threading.Thread | None = None
     exited: float | None = None   # when the supervisor first saw it exited (monotonic)
     stopped: bool = False         # the supervisor sent it SIGTERM
+    error: str | None = None      # its last line with "ERROR" (a traceback may follow it)
 
 
 class Supervisor:
@@ -200,6 +201,8 @@ class Supervisor:
                 self.blame = (who, what)
                 continue
             proc.tail.append(line)
+            if "ERROR" in line:
+                proc.error = line
             self._emit(f"[{proc.name}] {line}", show=not self.quiet or "ERROR" in line
                        or line.startswith(("warning:", "event:")))
 
@@ -361,6 +364,9 @@ class Supervisor:
             if how is None and self.blame is not None and self.blame[0] == name:
                 return f"as the coordinator saw it: {name} {self.blame[1]}"
             return None
+        own = self.procs[name].error
+        if own is not None and "(the coordinator was " in own:   # its error says where it was
+            return "it was " + own.rsplit("(the coordinator was ", 1)[1].rstrip(")")
         seen = []
         for n, p in self.procs.items():
             line = next((x for x in reversed(p.tail) if "(the last request was " in x), None)

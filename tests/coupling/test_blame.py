@@ -122,10 +122,25 @@ def test_participant_failing_first_is_named_when_the_coordinator_then_exits_1(tm
 def test_only_consequences_name_the_first_of_them(tmp_path):
     """With no cause seen within CAUSE_WAIT, the first consequence is named all the same."""
     code, log, sup = run_dummies(
-        tmp_path, coordinator=IDLE,
-        fluid=f"print('ERROR: the coordinator disappeared; stopping'); sys.exit({PARTNER_FAILED})")
+        tmp_path, coordinator=f"wait_for('fluid_gone'); sys.exit({PARTNER_FAILED})",
+        fluid=f"print('ERROR: the coordinator disappeared; stopping'); mark('fluid_gone'); "
+              f"sys.exit({PARTNER_FAILED})")
     assert code == 1
     assert sup.failure == f"process 'fluid' exited with code {PARTNER_FAILED}", log
+
+
+def test_participants_that_lost_a_running_coordinator_name_it_hung(tmp_path):
+    """A coordinator stopped by SIGSTOP: the participants lose its session (the Zenoh lease)
+    and exit PARTNER_FAILED while it still runs; it is named, as hung (the fluid was named,
+    test_faults.py), with the last request each participant had."""
+    code, log, sup = run_dummies(
+        tmp_path, coordinator=IDLE,
+        fluid="print('ERROR: the coordinator disappeared; stopping (the last request was "
+              f"\\'phase\\' fluid_1_5 of step 9, answered)'); sys.exit({PARTNER_FAILED})")
+    assert code == 1
+    assert sup.failure == ("process 'coordinator' did not answer: the participants lost its "
+                           "Zenoh session; it is still running (hung): stopped"), log
+    assert sup.context == "its last requests: fluid 'phase' fluid_1_5 of step 9, answered", log
 
 
 def test_a_participant_the_coordinator_blames_is_named_hung_while_it_still_runs(tmp_path):
