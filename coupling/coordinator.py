@@ -140,7 +140,7 @@ class Coordinator:
         tp = self.scene.transport
         self.tr.wait_alive(self.parts, tp.handshake_timeout,
                            check=lambda: self.tr.raise_if_lost(self.parts))
-        self.doing = "sending 'hello'"
+        self.doing = "sending 'hello' of step 0"
         self.fault.at("hello", 0)
         for p in self.parts:
             self.meta[p] = self._request(p, self._msg("hello", 0, 0.0), tp.handshake_timeout,
@@ -151,7 +151,7 @@ class Coordinator:
                                     f"scene.dimension is {self.scene.dimension}")
         # Static metadata goes once: the fluid learns the member particles of the structure.
         partner = {"fluid": "structure", "structure": "fluid"}
-        self.doing = "sending 'setup'"
+        self.doing = "sending 'setup' of step 0"
         self.fault.at("setup", 0)
         for p in self.parts:
             other = partner[p]
