@@ -37,6 +37,12 @@ class PeerLost(RuntimeError):
         self.who = who
 
 
+class PartnerTimeout(TransportTimeout):
+    """A partner's data message did not come in time (``receive``): the partner is slow or
+    hung, not the process that waited; the coordinator, which waits for the partner's reply,
+    names it."""
+
+
 class Superseded(RuntimeError):
     """A new control request arrived while this process waited for a partner's data: the
     coordinator has given up on the phase (it sends a process one request at a time), most
@@ -196,10 +202,11 @@ class Transport:
                     err = decode(raw, run_id=self.run_id, where=pending.key)
                 except ProtocolError:  # an error from zenoh itself, e.g. b"Timeout"
                     if raw.strip().lower() != b"timeout":
-                        raise RemoteError(pending.target, raw.decode(errors="replace")) from None
+                        raise RemoteError(pending.target, raw.decode(errors="replace"),
+                                          _what(pending.msg)) from None
                     timed_out = True
                     break
-                raise RemoteError(pending.target, err.body.get("reason", "?"))
+                raise RemoteError(pending.target, err.body.get("reason", "?"), _what(pending.msg))
         if got is None:
             raise self._no_reply(pending, timed_out)
         return got
@@ -212,7 +219,7 @@ class Transport:
         same moment, so ``alive`` cannot tell (it said "alive" for a process killed by
         SIGKILL).  ``waited`` is counted to now, when the reply is collected: an upper bound."""
         who, msg = pending.target, pending.msg
-        what = f"{msg.type!r} {msg.body.get('phase', '')}".rstrip() + f" of step {msg.step}"
+        what = _what(msg)
         waited = time.monotonic() - pending.t0
         if timed_out or waited >= pending.timeout:
             limit = ("" if msg.type == "stop" else
@@ -273,14 +280,19 @@ class Transport:
                     raise Superseded(f"stopped waiting for the {expect!r} message of step {step} "
                                      f"from {partner}: the coordinator sent a new request")
                 if time.monotonic() > t_end:
-                    raise TransportTimeout(f"no {expect!r} message from {partner} for step {step} "
-                                           f"within {timeout:.0f} s") from None
+                    raise PartnerTimeout(f"no {expect!r} message from {partner} for step {step} "
+                                         f"within {timeout:.0f} s", partner) from None
         msg = decode(data, run_id=self.run_id, expect=expect, where=where)
         if msg.step != step:
             raise ProtocolError(f"{expect!r} message on {where} is for step {msg.step}, "
                                 f"expected step {step} (a message was lost or duplicated)")
         self.counts["received"] += 1
         return msg
+
+
+def _what(msg: Message) -> str:
+    """A request as the messages name it: "'phase' fluid_1_5 of step 9"."""
+    return f"{msg.type!r} {msg.body.get('phase', '')}".rstrip() + f" of step {msg.step}"
 
 
 @dataclass
@@ -295,7 +307,8 @@ class Pending:
 
 
 class RemoteError(RuntimeError):
-    def __init__(self, who: str, reason: str):
-        super().__init__(f"process {who!r} failed: {reason}")
+    """An error reply: ``who`` failed ``what`` (the request) for ``reason``."""
+    def __init__(self, who: str, reason: str, what: str | None = None):
+        super().__init__(f"process {who!r} failed: {reason}" + (f" (in {what})" if what else ""))
         self.who = who
         self.reason = reason
