@@ -71,14 +71,17 @@ def analyse(run_dir: str, scene: dict) -> dict:
            "debris_x": float(m["debris_x"][-1]),
            "frame_x": float(nodes[frame_rows, 0].mean()),
            "coupling": summary["coupling"]}
-    hit = np.flatnonzero(m["column_contact_fx"] != 0.0)
+    col = m["column_contact_fx"]
+    # the column's lowest particles rest on the floor (forces of rounding size): an impact is
+    # a force above a thousandth of the peak
+    hit = np.flatnonzero(np.abs(col) > 1e-3 * np.abs(col).max()) if np.any(col) else col[:0]
     if hit.size:
         first = hit[0]
         gaps = np.flatnonzero(np.diff(hit) > 1)
         end = hit[gaps[0]] if gaps.size else hit[-1]     # the first contact episode
         before, after = max(first - 1, 0), min(end + 1, t.size - 1)
         out.update(impact_time=float(t[first]), impact_speed=float(m["debris_vx"][before]),
-                   impulse=float(-m["column_contact_fx"][first:end + 1].sum() * dt),
+                   impulse=float(-col[first:end + 1].sum() * dt),
                    momentum_change=float(debris_mass(scene) * (m["debris_vx"][after]
                                                                - m["debris_vx"][before])))
     return out

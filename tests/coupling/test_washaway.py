@@ -28,7 +28,8 @@ def test_bore_and_debris_break_the_upstream_column(tmp_path):
         events = f["structure/events/kind"][()].astype(str).tolist()
     assert all(np.all(np.isfinite(v)) for v in m.values())
     assert m["outside"].max() == 0 and m["inside"].max() == 0
-    hit = np.flatnonzero(m["column_contact_fx"] != 0.0)
+    col = np.abs(m["column_contact_fx"])       # its lowest particles rest on the floor
+    hit = np.flatnonzero(col > 1e-3 * col.max())
     assert hit.size and m["debris_vx"][hit[0] - 1] > 1.0       # carried at > 1 m/s
     first = {e["kind"]: e for e in reversed(summary["events"])}
     assert first["hinge"]["member"] == 1 and first["fracture"]["member"] == 1
