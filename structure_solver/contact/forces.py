@@ -58,7 +58,8 @@ def _closest_on_triangle(px, py, pz, a, b, c):
     return (a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w)
 
 
-def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, piece, joined, m_star,
+def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, piece, no_walls, joined,
+                    m_star,
                     k, zeta, mu, spacing, plane_p, plane_n, segs, tris,
                     f, tq, count, pen, fn_sum):
     """Per particle: the number of contacts (count), the largest overlap / spacing (pen), the
@@ -122,7 +123,8 @@ def _contact_forces(mode, x, v, cell, starts, order, mask, dim, member, piece, j
                         u1 += h * (n2 * g0 - n0 * g2)
                         u2 += h * (n0 * g1 - n1 * g0)
                         fsum += 0.5 * fn
-        for w in range(plane_p.shape[0] + segs.shape[0] + tris.shape[0]):
+        n_walls = 0 if no_walls[i] else plane_p.shape[0] + segs.shape[0] + tris.shape[0]
+        for w in range(n_walls):
             if w < plane_p.shape[0]:
                 n0, n1, n2 = plane_n[w, 0], plane_n[w, 1], plane_n[w, 2]
                 dist = ((xi0 - plane_p[w, 0]) * n0 + (xi1 - plane_p[w, 1]) * n1
@@ -192,10 +194,11 @@ def _law(n0, n1, n2, delta, w0, w1, w2, k, zeta, mu, m):
 _forces_par, _forces_ser = parallel_and_serial(_contact_forces)
 
 
-def contact_forces(mode, x, v, grid, dim, member, piece, joined, m_star, k, zeta, mu, spacing,
-                   walls, f, tq, count, pen, fn_sum):
+def contact_forces(mode, x, v, grid, dim, member, piece, no_walls, joined, m_star, k, zeta, mu,
+                   spacing, walls, f, tq, count, pen, fn_sum):
     """``_contact_forces`` on the particles binned in ``grid`` (parallel for large sets)."""
     kernel = _forces_par if x.shape[0] >= PARALLEL_MIN_PARTICLES else _forces_ser
-    kernel(mode, x, v, grid.cell, grid.starts, grid.order, grid.mask, dim, member, piece, joined,
+    kernel(mode, x, v, grid.cell, grid.starts, grid.order, grid.mask, dim, member, piece, no_walls,
+           joined,
            m_star, k, zeta, mu, spacing, walls.plane_point, walls.plane_normal, walls.segments,
            walls.triangles, f, tq, count, pen, fn_sum)

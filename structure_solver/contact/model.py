@@ -91,6 +91,11 @@ class ContactModel:
         self._elements = np.ascontiguousarray(model.elements, dtype=np.int64)
         p = self.particles.particles
         self.piece = np.zeros(n, dtype=np.int64)          # all one piece until a fracture
+        # particles of an element at a support with fixed translations: the member is built
+        # into the ground there, so its particles neither rest on nor rub the floor
+        held = model.fixed[:, :3].all(axis=1)
+        self.no_walls = np.ascontiguousarray(held[self._elements[p.element]].any(axis=1),
+                                             dtype=np.uint8)
         self._lump = LumpingMap(element=p.element, xi=p.xi)
 
     def set_broken(self, broken, follow, positions, nodes_current) -> None:
@@ -127,7 +132,7 @@ class ContactModel:
 
     def _pass(self, mode, x, v, m_star):
         contact_forces(mode, x, v, self.grid, self.dim, self.particles.member_index,
-                       self.piece, self.joined, m_star, self.stiffness, self.zeta, self.params.friction,
+                       self.piece, self.no_walls, self.joined, m_star, self.stiffness, self.zeta, self.params.friction,
                        self.spacing, self.walls, self._f, self._tq, self._count, self._pen,
                        self._fn)
 

@@ -21,7 +21,8 @@ def forces(x, v, member, mass, *, walls=None, joined=None, k=K, e=0.5, mu=0.3, d
     grid.fill(x)
     out = [np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros(n), np.zeros(n)]
     contact_forces(1, x, np.ascontiguousarray(v, dtype=float), grid, dim,
-                   np.asarray(member, np.int64), np.zeros(n, np.int64), joined,
+                   np.asarray(member, np.int64), np.zeros(n, np.int64), np.zeros(n, np.uint8),
+                   joined,
                    np.asarray(mass, float), k,
                    zeta_for_restitution(e), mu, SP, walls or ContactWalls.empty(), *out)
     return [out[0]] + out[2:]
