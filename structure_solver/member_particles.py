@@ -28,6 +28,7 @@ separate at the fracture and keep their own particles (METHOD.md section 2, frac
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +54,18 @@ class MemberParticles:
         return self.x0.shape[0]
 
 
+def _largest_spacing(bound: float, ok, digits: int = 4) -> float:
+    """``bound`` to ``digits`` significant digits, one unit of the last digit lower if ``ok``
+    (the check the spacing must pass) refuses the rounded value: the spacing a message quotes
+    passes that check when used as given."""
+    if not bound > 0.0:
+        return bound
+    y = float(f"{bound:.{digits}g}")
+    if not ok(y):
+        y -= 10.0 ** (math.floor(math.log10(bound)) - digits + 1)
+    return y
+
+
 def _lattice(extent: float, dx: float, what: str, member_id: int) -> np.ndarray:
     """Centred coordinates of ``floor(extent/dx + 1/2)`` lattice points of spacing dx."""
     if not np.isfinite(extent):
@@ -61,8 +74,10 @@ def _lattice(extent: float, dx: float, what: str, member_id: int) -> np.ndarray:
     n = int(np.floor(extent / dx + 0.5))
     if n < 1:
         raise ValueError(f"structure.members: member {member_id} {what} {extent:g} m is too small "
-                         f"for particle spacing fluid.dx = {dx:g} m (needs >= {dx / 2:g} m; "
-                         f"set particles = false or refine dx)")
+                         f"for particle spacing fluid.dx = {dx:g} m (needs >= {dx / 2:g} m); "
+                         f"use fluid.dx <= {_largest_spacing(2.0 * extent, lambda d: extent / d >= 0.5):g} m "
+                         f"(one particle layer) "
+                         f"or set particles = false")
     return (np.arange(n) - 0.5 * (n - 1)) * dx
 
 
@@ -88,7 +103,8 @@ def generate_member_particles(model: FrameModel, dx: float, *, members=None) -> 
         e0 = elems[0]
         if length < dx:
             raise ValueError(f"structure.members: member {mid} length {length:g} m is shorter "
-                             f"than particle spacing fluid.dx = {dx:g} m")
+                             f"than particle spacing fluid.dx = {dx:g} m; use fluid.dx <= "
+                             f"{_largest_spacing(length, lambda d: length >= d):g} m or set particles = false")
         s = 0.5 * length + _lattice(length, dx, "length", mid)
         a = _lattice(model.width_y[e0], dx, "width_y (section extent along local y)", mid)
         b = (_lattice(model.width_z[e0], dx, "width_z (section extent along local z)", mid)
