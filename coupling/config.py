@@ -63,10 +63,11 @@ class CouplingParams:
 
 MONITOR_KINDS = {
     # fluid monitors
-    "kinetic_energy": "fluid", "max_speed": "fluid", "surge_front": "fluid",
+    "kinetic_energy": "fluid", "max_speed": "fluid", "max_pressure": "fluid",
+    "surge_front": "fluid",
     "pressure_probe": "fluid", "particles_outside": "fluid", "mass": "fluid",
     "wall_clamps": "fluid", "potential_energy": "fluid", "mechanical_energy": "fluid",
-    "fluid_inside_members": "fluid", "member_penetration": "fluid",
+    "fluid_inside_members": "fluid", "member_penetration": "fluid", "solid_volume": "fluid",
     # structure monitors
     "node_displacement": "structure", "node_velocity": "structure",
     "strain_energy": "structure", "support_reaction": "structure", "base_shear": "structure",

@@ -66,8 +66,10 @@ FIELD_UNITS = {
 MONITOR_UNITS = {
     "kinetic_energy": ("J", "J/m"), "potential_energy": ("J", "J/m"),
     "mechanical_energy": ("J", "J/m"), "max_speed": ("m/s", "m/s"),
+    "max_pressure": ("Pa", "Pa"),
     "surge_front": ("m", "m"), "pressure_probe": ("Pa", "Pa"),
     "particles_outside": ("1", "1"), "wall_clamps": ("1", "1"), "mass": ("kg", "kg/m"),
+    "solid_volume": ("m3", "m2"),
     "fluid_inside_members": ("1", "1"), "member_penetration": ("dx", "dx"),
     "node_displacement": ("{dof}", "{dof}"), "node_velocity": ("{dof}/s", "{dof}/s"),
     "strain_energy": ("J", "J"), "support_reaction": ("{force}", "{force}"),

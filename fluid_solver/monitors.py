@@ -10,11 +10,14 @@ unknown kind raises an error listing the valid ones.
                      geometry, H = 0.3 m) gains 4.7 % by t sqrt(2g/L) = 3 at dx = H/12, 1.6 %
                      at H/24, 0.7 % at H/48 (benchmarks/energy_budget.py)
 * max_speed          max_i |v_i| over fluid particles [m/s]
+* max_pressure       max_i p_i over fluid particles [Pa]: the peak an impact puts on the water
 * surge_front        max_i x_i[axis] over fluid particles (axis = 0 unless given) [m]
 * pressure_probe     Shepard-normalised SPH interpolation of p at ``point`` [Pa]
 * particles_outside  particles that went through a wall so far (put back by the safety net)
 * wall_clamps        particles moved back to the wall clearance so far (walls.CLEARANCE)
 * mass               total fluid mass [kg (per metre in 2D)]
+* solid_volume       sum_i V_i over solid particles (eqs 37-39 with coupling.volume_correction;
+                     V0 otherwise) [m^3 (m^2 per metre in 2D)]
 * fluid_inside_members  fluid particles inside a member: closer than dx / 2 to a solid
                      particle's centre, inside the dx-cell it represents (member_contact.py)
 * member_penetration the deepest of them, 1/2 - r_min / dx: a fraction of dx (0: none inside)
@@ -65,6 +68,10 @@ def max_speed(s, **_):
     return float(np.sqrt(np.max(np.sum(v * v, axis=1)))) if len(v) else 0.0
 
 
+def max_pressure(s, **_):
+    return float(np.max(s.p[:s.n_fluid])) if s.n_fluid else 0.0
+
+
 def surge_front(s, axis=0, **_):
     return float(np.max(s.x[:s.n_fluid, int(axis)]))
 
@@ -79,6 +86,10 @@ def pressure_probe(s, point=None, **_):
 
 def particles_outside(s, **_):
     return float(s.safety_net_events)
+
+
+def solid_volume(s, **_):
+    return float(np.sum(s.vol[s.n_fluid:]))
 
 
 def wall_clamps(s, **_):
@@ -108,10 +119,12 @@ MONITORS = {
     "potential_energy": potential_energy,
     "mechanical_energy": mechanical_energy,
     "max_speed": max_speed,
+    "max_pressure": max_pressure,
     "surge_front": surge_front,
     "pressure_probe": pressure_probe,
     "particles_outside": particles_outside,
     "mass": mass,
+    "solid_volume": solid_volume,
     "wall_clamps": wall_clamps,
     "fluid_inside_members": fluid_inside_members,
     "member_penetration": member_penetration,
