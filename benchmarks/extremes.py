@@ -1,0 +1,277 @@
+"""Stability at the extremes (issue 26 item 3), the cases too long for tests: one command, one
+table of case -> outcome and its numbers.
+
+    python benchmarks/extremes.py [--case density,stiffness,impact,long] [--steps 10000]
+                                  [--end-time T] [--out runs/extremes]
+
+Every case runs a scene through launch.py and reports ``stable`` (exit 0, every monitor
+finite, no fluid inside a member) with its numbers, or ``stopped`` with the first line of the
+diagnostic that stopped it (and the step, where the message names one).
+
+* ``density``: rho_s / rho_w = 0.1, 0.3, 1, 10 for (a) the free box of
+  tests/coupling/scenes/floating_box_2d.toml, set at its Archimedes draft (ratio <= 1) or at
+  mid-depth (10, with contact on), and (b) the clamped post of paper case 1
+  (configs/hydrostatic_bending_beam_2d.toml at dx = 0.02 m, its ramped tip load): the box's
+  heave about the draft, the post's tip deflection against the static P L^3 / 3 EI, the
+  largest fluid speed;
+* ``stiffness``: the same post at E = 1e5, 1e6, 7.93e7 (the paper's) and 2.1e11 Pa at the
+  paper's dt 5e-4 s, the tip load scaled with E (the static deflection stays 0.15 L), rho_s
+  at the paper's 491 (steel's 7850 at 2.1e11);
+* ``impact``: the quickstart dam break at dx = 0.01 m with fluid.dt_mode = "adaptive", through
+  the plate and the far-wall impact to 0.6 s: particles_outside (the wall safety net's count),
+  the largest particle pressure against rho g H (H = 0.3 m), the pressure probed on the far
+  wall at 2 cm above the floor, the fixed-dt run beside it;
+* ``long``: still water around the unloaded case 1 post (dx = 0.02 m, dt 5e-4) for ``--steps``
+  steps, with coupling.volume_correction on and off: drift of the floor pressure (probe at
+  x = 0.05 m, 2 cm above the floor), of the free surface (the highest particle) and of the solid
+  particles' total volume (eqs 37-39), end minus the mean over the first 10 % of the run.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import os
+import subprocess
+import sys
+import time
+import tomllib
+
+import h5py
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from coupling.config import dumps_toml  # noqa: E402
+
+BEAM = os.path.join(ROOT, "configs", "hydrostatic_bending_beam_2d.toml")
+BOX = os.path.join(ROOT, "tests", "coupling", "scenes", "floating_box_2d.toml")
+QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
+RATIOS = (0.1, 0.3, 1.0, 10.0)
+RHO_W, G = 1000.0, 9.81
+
+
+def load(path):
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def run(data, out):
+    """launch.py on ``data``; (outcome, monitors or {}, wall seconds)."""
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "scene.toml")
+    with open(path, "w") as f:
+        f.write(dumps_toml(data))
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "launch.py"), path, "--out",
+                        os.path.join(out, "run"), "--quiet"], capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    mon = {}
+    h5 = os.path.join(out, "run", "results.h5")
+    if os.path.exists(h5):
+        with h5py.File(h5) as f:
+            if "monitors" in f:
+                mon = {k: f["monitors"][k][()] for k in f["monitors"]}
+    if r.returncode != 0:
+        return "stopped: " + diagnostic(r.stdout + r.stderr), mon, wall
+    bad = [k for k, v in mon.items() if not np.all(np.isfinite(v))]
+    if bad:
+        return f"NaN carried in {bad}", mon, wall
+    if "inside" in mon and mon["inside"].max() > 0:
+        return f"fluid inside the member ({int(mon['inside'].max())} particles)", mon, wall
+    return "stable", mon, wall
+
+
+def diagnostic(log):
+    """The line of the log that names the cause (an error line), shortened."""
+    keys = ("Divergence", "BlowUp", "Error", "error", "failed", "non-finite", "exceeds")
+    lines = [ln.strip() for ln in log.splitlines() if ln.strip()]
+    for ln in lines:
+        if any(k in ln for k in keys) and "Traceback" not in ln:
+            return ln[:220]
+    return lines[-1][:220] if lines else "(no output)"
+
+
+def monitor(name, kind, **kw):
+    return {"name": name, "kind": kind, **kw}
+
+
+# ---- density ratio ---------------------------------------------------------------------------
+
+def box_scene(ratio, end_time):
+    d = load(BOX)
+    d["scene"].update(name=f"box_{ratio:g}", end_time=end_time)
+    d["structure"]["materials"][0]["rho"] = ratio * RHO_W
+    h = d["structure"]["sections"][0]["width"]
+    if ratio <= 1.0:                     # centre at the Archimedes draft below the surface
+        yc = 0.2 + h / 2 - ratio * h
+    else:                                # sinks: from mid-depth, contact with the walls on
+        yc = 0.1
+        d["structure"]["contact"] = {"restitution": 0.3, "friction": 0.3}
+        d["structure"]["dt"] = 5e-5
+    for node in d["structure"]["nodes"]:
+        node["x"][1] = yc
+    d["output"]["monitors"].append(monitor("vmax", "max_speed"))
+    return d, yc
+
+
+def beam_scene(end_time, dx=0.02):
+    d = load(BEAM)
+    d["fluid"]["dx"] = dx
+    d["scene"]["end_time"] = end_time
+    d["output"]["monitors"] += [monitor("inside", "fluid_inside_members")]
+    return d
+
+
+def static_tip(d):
+    mat, sec = d["structure"]["materials"][0], d["structure"]["sections"][0]
+    ei = mat["E"] * sec["depth"] * sec["width"] ** 3 / 12
+    length = d["structure"]["nodes"][1]["x"][1] - d["structure"]["nodes"][0]["x"][1]
+    return d["structure"]["loads"][0]["value"] * length ** 3 / (3 * ei)
+
+
+def case_density(args):
+    rows = []
+    for ratio in args.ratios if "box" in args.bodies else ():
+        d, yc = box_scene(ratio, args.end_time)
+        out, m, wall = run(d, os.path.join(args.out, f"box_{ratio:g}"))
+        nums = ""
+        if m:
+            y, t = m["y"], m["time"]
+            late = t > 0.5 * t[-1]
+            nums = (f"centre {y[late].mean() - yc:+.4f} m from start (+-{np.ptp(y[late]) / 2:.4f})"
+                    f", vmax {m['vmax'].max():.3f} m/s, t_end {t[-1]:.3f} s")
+        rows.append((f"free box rho_s/rho_w = {ratio:g}", out, nums, wall))
+    for ratio in args.ratios if "post" in args.bodies else ():
+        d = beam_scene(args.end_time)
+        d["scene"]["name"] = f"post_{ratio:g}"
+        d["structure"]["materials"][0]["rho"] = ratio * RHO_W
+        rows.append(post_row(f"post rho_s/rho_w = {ratio:g}", d, args))
+    return rows
+
+
+def post_row(label, d, args):
+    out, m, wall = run(d, os.path.join(args.out, d["scene"]["name"]))
+    nums = ""
+    if m:
+        t, u = m["time"], m["tip_ux"]
+        ramp = d["structure"]["loads"][0]["duration"]
+        held = t >= ramp
+        ref = static_tip(d)
+        tip = f"tip {u[held].mean() / ref:.3f} x static" if held.any() else \
+            f"tip max {np.abs(u).max() / ref:.3f} x static (load not at full)"
+        nums = (f"{tip} ({ref * 1e3:.3g} mm), osc +-{np.ptp(u[held]) / 2 * 1e3 if held.any() else 0:.3g} mm, "
+                f"vmax {m['max_speed'].max():.3f} m/s, t_end {t[-1]:.3f} s")
+    return (label, out, nums, wall)
+
+
+# ---- stiffness -------------------------------------------------------------------------------
+
+def case_stiffness(args):
+    rows = []
+    for E in (1e5, 1e6, 7.93e7, 2.1e11):
+        d = beam_scene(args.end_time)
+        d["scene"]["name"] = f"post_E{E:.0e}"
+        mat = d["structure"]["materials"][0]
+        d["structure"]["loads"][0]["value"] *= E / mat["E"]
+        mat["E"] = E
+        if E > 1e10:
+            mat.update(rho=7850.0, nu=0.3)
+        rows.append(post_row(f"post E = {E:.3g} Pa", d, args))
+    return rows
+
+
+# ---- adaptive dt under a violent impact ------------------------------------------------------
+
+def case_impact(args):
+    rows = []
+    for mode in ("adaptive", "fixed"):
+        d = load(QUICK)
+        d["scene"].update(name=f"impact_{mode}", end_time=max(args.end_time, 0.6))
+        d["fluid"].update(dx=0.01, dt_mode=mode)
+        d["output"]["monitors"] += [
+            monitor("outside", "particles_outside"), monitor("pmax", "max_pressure"),
+            monitor("p_wall", "pressure_probe", point=[0.99, 0.02]),
+            monitor("vmax", "max_speed")]
+        out, m, wall = run(d, os.path.join(args.out, f"impact_{mode}"))
+        rgh = RHO_W * G * 0.3
+        nums = ""
+        if m:
+            t = m["time"]
+            nums = (f"outside {int(m['outside'].max())}, max p {m['pmax'].max() / rgh:.2f} rho g H "
+                    f"(at t {t[np.argmax(m['pmax'])]:.3f} s), far-wall probe max "
+                    f"{m['p_wall'].max() / rgh:.2f} rho g H, vmax {m['vmax'].max():.2f} m/s, "
+                    f"t_end {t[-1]:.3f} s")
+        rows.append((f"dam break on plate + wall, dt {mode}", out, nums, wall))
+    return rows
+
+
+# ---- long still-water run --------------------------------------------------------------------
+
+def case_long(args):
+    rows = []
+    for vc in (True, False):
+        d = beam_scene(args.steps * 5e-4)
+        d["scene"]["name"] = f"still_vc_{'on' if vc else 'off'}"
+        del d["structure"]["loads"]
+        d["coupling"]["volume_correction"] = vc
+        d["output"]["interval"] = max(d["scene"]["end_time"] / 10, 5e-4)
+        d["output"]["monitors"] = [
+            monitor("tip_ux", "node_displacement", node=2, dof="ux"),
+            monitor("max_speed", "max_speed", every=10),
+            monitor("inside", "fluid_inside_members", every=10),
+            monitor("p_floor", "pressure_probe", point=[0.05, 0.02], every=10),
+            monitor("surface", "surge_front", axis=1, every=10),
+            monitor("vs", "solid_volume", every=10)]
+        out, m, wall = run(d, os.path.join(args.out, d["scene"]["name"]))
+        nums = ""
+        if m:
+            t = m["time"]
+            first = t <= 0.1 * t[-1]
+            drift = {k: m[k][-1] - m[k][first].mean() for k in ("p_floor", "surface", "vs")}
+            p_ref = RHO_W * G * (0.2 - 0.02)
+            nums = (f"{len(m['time'])} rows to t {t[-1]:.2f} s: floor p {m['p_floor'][first].mean():.0f}"
+                    f" Pa (rho g (H - z) {p_ref:.0f}), drift {drift['p_floor']:+.1f} Pa; surface "
+                    f"drift {drift['surface'] * 1e3:+.2f} mm; solid volume drift "
+                    f"{drift['vs'] / m['vs'][0] * 100:+.3f} %; vmax {m['max_speed'].max():.3f} m/s")
+        rows.append((f"still water {args.steps} steps, volume_correction {'on' if vc else 'off'}",
+                     out, nums, wall))
+    return rows
+
+
+CASES = {"density": case_density, "stiffness": case_stiffness, "impact": case_impact,
+         "long": case_long}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", default=",".join(CASES),
+                    help=f"comma-separated, from {', '.join(CASES)}")
+    ap.add_argument("--end-time", type=float, default=0.5,
+                    help="simulated seconds of the density and stiffness cases [s]")
+    ap.add_argument("--ratios", default=",".join(f"{r:g}" for r in RATIOS),
+                    help="rho_s / rho_w of the density case, comma-separated")
+    ap.add_argument("--bodies", default="box,post",
+                    help="which members the density case runs: box, post or both")
+    ap.add_argument("--steps", type=int, default=10000, help="steps of the long case")
+    ap.add_argument("--out", default=os.path.join(ROOT, "runs", "extremes"))
+    args = ap.parse_args(argv)
+    args.ratios = [float(r) for r in args.ratios.split(",")]
+    args.bodies = args.bodies.split(",")
+    rows = []
+    for name in args.case.split(","):
+        if name not in CASES:
+            ap.error(f"--case: unknown {name!r}; choose from {', '.join(CASES)}")
+        for row in CASES[name](args):
+            print(f"{row[0]:<48} {row[1][:60]:<60} {row[3]:6.0f} s  {row[2]}", flush=True)
+            rows.append(row)
+    print()
+    print(f"{'case':<48} outcome")
+    for label, out, nums, wall in rows:
+        print(f"{label:<48} {out}")
+        if nums:
+            print(f"{'':<48}   {nums}  [{wall:.0f} s wall]")
+
+
+if __name__ == "__main__":
+    main()
