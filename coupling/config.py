@@ -61,6 +61,11 @@ class CouplingParams:
         "correct solid-particle volumes by eqs 35-39"))
 
 
+#: a wet member lighter than this x fluid.rho0 is warned of (Scene._light_member_warnings):
+#: the lightest density ratio at which the explicit exchange held case 1's post
+#: (benchmarks/extremes.py)
+LIGHT_MEMBER = 0.1
+
 MONITOR_KINDS = {
     # fluid monitors
     "kinetic_energy": "fluid", "max_speed": "fluid", "max_pressure": "fluid",
@@ -339,6 +344,30 @@ class Scene:
                                f"them")
         if self.fluid is not None and self.structure is not None:
             out += self._thin_member_warnings()
+            out += self._light_member_warnings()
+        return out
+
+    def _light_member_warnings(self):
+        """Wet members lighter than LIGHT_MEMBER x fluid.rho0: the explicit PMS exchange (the
+        structure takes the fluid's loads of the step before) amplifies the motion by about
+        the added mass over the member's mass each step, so below some ratio that depends on
+        the geometry it diverges whatever dt (the added-mass instability)."""
+        mats = {m.name: m for m in self.structure.materials}
+        out, seen = [], set()
+        for m in self.structure.members:
+            mat = mats.get(m.material)
+            if not m.particles or mat is None or mat.name in seen:
+                continue
+            ratio = mat.rho / self.fluid.rho0
+            if ratio < LIGHT_MEMBER:
+                seen.add(mat.name)
+                k = [x.name for x in self.structure.materials].index(mat.name)
+                out.append(
+                    f"structure.materials[{k}].rho: {mat.name!r} is {ratio:.3g} x fluid.rho0, "
+                    f"below {LIGHT_MEMBER:g}: the explicit PMS exchange may diverge (added-mass "
+                    f"instability; case 1's post stopped at rho_s / rho_w = 0.07 and 0.03 and "
+                    f"ran with water at 15 m/s at 0.05, benchmarks/extremes.py); lowering dt "
+                    f"does not help, sub-iterations are not implemented")
         return out
 
     def check(self, scene):

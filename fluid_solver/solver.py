@@ -332,7 +332,9 @@ class FluidSolver:
         if d[k] > MAX_COURANT * self.h:
             raise FluidBlowUp(f"{where} moves {self._particle_label(nf + k)} by {d[k]:.3g} m > "
                               f"{MAX_COURANT:g} h = {MAX_COURANT * self.h:.3g} m in one coupling "
-                              f"step: lower scene.dt, or check the structure's loads")
+                              f"step: lower scene.dt, check the structure's loads, or, for a "
+                              f"member much lighter than the fluid, the explicit exchange's "
+                              f"added-mass instability (warned before the run)")
 
     # ------------------------------------------------------------------ output
     @property
