@@ -17,10 +17,11 @@ diagnostic that stopped it (and the step, where the message names one).
 * ``stiffness``: the same post at E = 1e5, 1e6, 7.93e7 (the paper's) and 2.1e11 Pa at the
   paper's dt 5e-4 s, the tip load scaled with E (the static deflection stays 0.15 L), rho_s
   at the paper's 491 (steel's 7850 at 2.1e11);
-* ``impact``: the quickstart dam break at dx = 0.01 m with fluid.dt_mode = "adaptive", through
+* ``impact``: the quickstart dam break at dx = 0.01 m with fluid.dt_mode = "adaptive" (scene.dt
+  2e-3 s, the coupling step and the cap of the fluid's steps), through
   the plate and the far-wall impact to 0.6 s: particles_outside (the wall safety net's count),
-  the largest particle pressure against rho g H (H = 0.3 m), the pressure probed on the far
-  wall at 2 cm above the floor, the fixed-dt run beside it;
+  the largest particle pressure (monitor max_pressure, every step) against rho g H (H = 0.3 m),
+  the largest speed; the fixed-dt run beside it;
 * ``long``: still water around the unloaded case 1 post (dx = 0.02 m, dt 5e-4) for ``--steps``
   steps, with coupling.volume_correction on and off: drift of the floor pressure (probe at
   x = 0.05 m, 2 cm above the floor), of the free surface (the highest particle) and of the solid
@@ -171,7 +172,7 @@ def case_stiffness(args):
     rows = []
     for E in (1e5, 1e6, 7.93e7, 2.1e11):
         d = beam_scene(args.end_time)
-        d["scene"]["name"] = f"post_E{E:.0e}"
+        d["scene"]["name"] = f"post_E{E:.3g}".replace("+", "")
         mat = d["structure"]["materials"][0]
         d["structure"]["loads"][0]["value"] *= E / mat["E"]
         mat["E"] = E
@@ -189,9 +190,10 @@ def case_impact(args):
         d = load(QUICK)
         d["scene"].update(name=f"impact_{mode}", end_time=max(args.end_time, 0.6))
         d["fluid"].update(dx=0.01, dt_mode=mode)
+        if mode == "adaptive":           # a coupling step of 4 x the paper's dt: the fluid's
+            d["scene"]["dt"] = 2e-3      # own steps are set by its limits (timestep.py)
         d["output"]["monitors"] += [
             monitor("outside", "particles_outside"), monitor("pmax", "max_pressure"),
-            monitor("p_wall", "pressure_probe", point=[0.99, 0.02]),
             monitor("vmax", "max_speed")]
         out, m, wall = run(d, os.path.join(args.out, f"impact_{mode}"))
         rgh = RHO_W * G * 0.3
@@ -199,10 +201,10 @@ def case_impact(args):
         if m:
             t = m["time"]
             nums = (f"outside {int(m['outside'].max())}, max p {m['pmax'].max() / rgh:.2f} rho g H "
-                    f"(at t {t[np.argmax(m['pmax'])]:.3f} s), far-wall probe max "
-                    f"{m['p_wall'].max() / rgh:.2f} rho g H, vmax {m['vmax'].max():.2f} m/s, "
+                    f"(at t {t[np.argmax(m['pmax'])]:.3f} s), vmax {m['vmax'].max():.2f} m/s, "
                     f"t_end {t[-1]:.3f} s")
-        rows.append((f"dam break on plate + wall, dt {mode}", out, nums, wall))
+        rows.append((f"dam break on plate + wall, dt {mode} (scene.dt {d['scene']['dt']:g})",
+                     out, nums, wall))
     return rows
 
 

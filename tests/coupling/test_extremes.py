@@ -236,3 +236,30 @@ def test_a_post_thirty_times_lighter_than_water_stops_at_the_step_it_diverges(tm
     assert len(m["time"]) < 20 and np.abs(m["tip_ux"]).max() > 1e-3   # early, after growth
     ms = m["max_speed"]                  # the failed step's row: nan, "not evaluated"
     assert np.all(np.isfinite(ms[:-1])) and np.isnan(ms[-1])
+
+
+# ---- adaptive dt under a violent impact -----------------------------------------------------
+
+def test_adaptive_dt_through_a_dam_break_wall_impact_keeps_every_particle_in(tmp_path):
+    """The quickstart's column (0.25 x 0.3 m) without the plate, dx = 0.025 m, fluid.dt_mode =
+    "adaptive" under a cap of 2e-3 s, to 0.6 s: the bore hits the far wall at ~0.35 s and runs up it.  No particle
+    goes through a wall (particles_outside = 0) and the largest particle pressure stays below
+    20 rho g H (measured 10.2 rho g H, one particle at the wall impact; the coupled dx = 0.01 m
+    run with the plate peaks at 7.0 rho g H, benchmarks/extremes.py --case impact)."""
+    d = load(ROOT / "configs/quickstart.toml")
+    for key in ("structure", "coupling"):
+        d.pop(key)
+    d["scene"].update(name="impact_adaptive", end_time=0.6, dt=2e-3)   # dt: the steps' cap
+    d["fluid"].update(dx=0.025, dt_mode="adaptive")
+    d["output"]["monitors"] = [
+        {"name": "outside", "kind": "particles_outside"},
+        {"name": "pmax", "kind": "max_pressure"},
+        {"name": "front", "kind": "surge_front"},
+        {"name": "vmax", "kind": "max_speed"}]
+    code, log, m = run(tmp_path, d)
+    assert code == 0, log
+    rgh = 1000.0 * G * 0.3
+    assert m["front"].max() > 1.0 - 0.025                # it reached the far wall
+    assert m["outside"].max() == 0
+    assert np.all(np.isfinite(m["pmax"])) and m["pmax"].max() < 20 * rgh
+    assert m["vmax"].max() < 2 * math.sqrt(2 * G * 0.3)  # bounded by twice the free fall from H
