@@ -24,7 +24,8 @@ diagnostic that stopped it (and the step, where the message names one).
   the largest speed; the fixed-dt run beside it;
 * ``long``: still water around the unloaded case 1 post (dx = 0.02 m, dt 5e-4) for ``--steps``
   steps, with coupling.volume_correction on and off: drift of the floor pressure (probe at
-  x = 0.05 m, 2 cm above the floor), of the free surface (the highest particle) and of the solid
+  x = 0.05 m, 2 cm above the floor), of the free surface (twice the fluid's centre of mass, from
+  its potential energy over its weight) and of the solid
   particles' total volume (eqs 37-39), end minus the mean over the first 10 % of the run.
 """
 from __future__ import annotations
@@ -212,24 +213,27 @@ def case_impact(args):
 
 def case_long(args):
     rows = []
-    for vc in (True, False):
+    for vc in args.vc:
         d = beam_scene(args.steps * 5e-4)
         d["scene"]["name"] = f"still_vc_{'on' if vc else 'off'}"
         del d["structure"]["loads"]
         d["coupling"]["volume_correction"] = vc
         d["output"]["interval"] = max(d["scene"]["end_time"] / 10, 5e-4)
         d["output"]["monitors"] = [
-            monitor("tip_ux", "node_displacement", node=2, dof="ux"),
+            monitor("tip_ux", "node_displacement", node=2, dof="ux", every=10),
             monitor("max_speed", "max_speed", every=10),
             monitor("inside", "fluid_inside_members", every=10),
             monitor("p_floor", "pressure_probe", point=[0.05, 0.02], every=10),
-            monitor("surface", "surge_front", axis=1, every=10),
+            monitor("pe", "potential_energy", every=10), monitor("mass", "mass", every=10),
             monitor("vs", "solid_volume", every=10)]
         out, m, wall = run(d, os.path.join(args.out, d["scene"]["name"]))
         nums = ""
         if m:
             t = m["time"]
             first = t <= 0.1 * t[-1]
+            # a level column of depth H: centre of mass at H / 2, so the surface moves by
+            # twice the centre of mass, 2 PE / (M g)
+            m["surface"] = 2 * m["pe"] / (m["mass"] * G)
             drift = {k: m[k][-1] - m[k][first].mean() for k in ("p_floor", "surface", "vs")}
             p_ref = RHO_W * G * (0.2 - 0.02)
             nums = (f"{len(m['time'])} rows to t {t[-1]:.2f} s: floor p {m['p_floor'][first].mean():.0f}"
@@ -256,10 +260,13 @@ def main(argv=None):
     ap.add_argument("--bodies", default="box,post",
                     help="which members the density case runs: box, post or both")
     ap.add_argument("--steps", type=int, default=10000, help="steps of the long case")
+    ap.add_argument("--vc", default="on,off",
+                    help="coupling.volume_correction of the long case: on, off or both")
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "extremes"))
     args = ap.parse_args(argv)
     args.ratios = [float(r) for r in args.ratios.split(",")]
     args.bodies = args.bodies.split(",")
+    args.vc = [v == "on" for v in args.vc.split(",")]
     rows = []
     for name in args.case.split(","):
         if name not in CASES:
