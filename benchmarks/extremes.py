@@ -1,7 +1,7 @@
 """Stability at the extremes (issue 26 item 3), the cases too long for tests: one command, one
 table of case -> outcome and its numbers.
 
-    python benchmarks/extremes.py [--case density,stiffness,impact,long] [--steps 10000]
+    python benchmarks/extremes.py [--case density,stiffness,hht,impact,long] [--steps 10000]
                                   [--end-time T] [--out runs/extremes]
 
 Every case runs a scene through launch.py and reports ``stable`` (exit 0, every monitor
@@ -17,6 +17,8 @@ diagnostic that stopped it (and the step, where the message names one).
 * ``stiffness``: the same post at E = 1e5, 1e6, 7.93e7 (the paper's) and 2.1e11 Pa at the
   paper's dt 5e-4 s, the tip load scaled with E (the static deflection stays 0.15 L), rho_s
   at the paper's 491 (steel's 7850 at 2.1e11);
+* ``hht``: the same post (the paper's E and rho_s) at structure.hht_alpha = -1/3 (the paper's)
+  and 0 (no numerical damping);
 * ``impact``: the quickstart dam break at dx = 0.01 m with fluid.dt_mode = "adaptive" (scene.dt
   2e-3 s, the coupling step and the cap of the fluid's steps), through
   the plate and the far-wall impact to 0.6 s: particles_outside (the wall safety net's count),
@@ -26,7 +28,29 @@ diagnostic that stopped it (and the step, where the message names one).
   steps, with coupling.volume_correction on and off: drift of the floor pressure (probe at
   x = 0.05 m, 2 cm above the floor), of the free surface (twice the fluid's centre of mass, from
   its potential energy over its weight) and of the solid
-  particles' total volume (eqs 37-39), end minus the mean over the first 10 % of the run.
+  particles' total volume (eqs 37-39): the mean over the last 10 % of the run minus the mean
+  over the first 10 %.
+
+Measured (2 shared cores, --end-time 0.25; the post's static tip P L^3 / 3 EI = 22.5 mm; at
+0.25 s the ramp has just reached full load):
+
+* density, free box: 0.1 stable (centre +1.5 mm from the draft, +-0.7 mm, vmax 0.12 m/s), 0.3
+  stable (+0.4 +-1.1 mm), 1 stable (at rest, vmax 0.004 m/s); 10 sinks from mid-depth onto the
+  floor (centre -72.6 mm) and traps water: 3 fluid particles inside it at the floor impact,
+  vmax 5.4 m/s in the squeezed film, no stop;
+* density, post: 0.1, 0.3, 1, 10 stable, tip 1.068-1.071 x static at the end of the ramp
+  (shear adds ~9 % at L / h = 3), vmax 0.70 m/s at 0.1 (kicks from 0.11 s on) against 0.24
+  at 0.3-10.  Below the range the explicit exchange fails: 0.07 stopped at step 484
+  (FluidBlowUp: the structure's motion moves a solid particle by 0.12 m > h), 0.05 ran to
+  the end with water at 14.6 m/s and 2 particles inside the post (not caught: 14.6 m/s x dt
+  = 7 mm < h), 0.03 and 0.01 stopped at steps 7 and 5 after the tip grew about -5x per step
+  (the added-mass signature).  The loader warns below rho_s / rho_w = 0.1
+  (coupling.config.LIGHT_MEMBER);
+* stiffness: E = 1e5, 1e6, 7.93e7, 2.1e11 Pa all stable at dt 5e-4 s, tip 0.72 / 0.98 /
+  1.07 / 1.06 x static at 0.25 s (the soft posts lag their ramp: first wet mode of a few
+  Hz), vmax 0.17-0.25 m/s;
+* impact (dx 0.01 m, 0.6 s): no particle through a wall, largest particle pressure 6.96
+  rho g H at the plate impact (t = 0.206 s), vmax 4.31 m/s, for fixed dt 5e-4 s (192 s wall);
 """
 from __future__ import annotations
 
@@ -183,6 +207,18 @@ def case_stiffness(args):
     return rows
 
 
+# ---- HHT alpha in water -----------------------------------------------------------------------
+
+def case_hht(args):
+    rows = []
+    for alpha in (-1.0 / 3.0, 0.0):
+        d = beam_scene(args.end_time)
+        d["scene"]["name"] = f"post_alpha{alpha:.3f}".replace("-", "m")
+        d["structure"]["hht_alpha"] = alpha
+        rows.append(post_row(f"post hht_alpha = {alpha:.3g}", d, args))
+    return rows
+
+
 # ---- adaptive dt under a violent impact ------------------------------------------------------
 
 def case_impact(args):
@@ -234,10 +270,12 @@ def case_long(args):
             # a level column of depth H: centre of mass at H / 2, so the surface moves by
             # twice the centre of mass, 2 PE / (M g)
             m["surface"] = 2 * m["pe"] / (m["mass"] * G)
-            drift = {k: m[k][-1] - m[k][first].mean() for k in ("p_floor", "surface", "vs")}
+            last = t >= 0.9 * t[-1]      # the probe swings +-1 kPa about its mean: compare means
+            drift = {k: m[k][last].mean() - m[k][first].mean() for k in ("p_floor", "surface", "vs")}
             p_ref = RHO_W * G * (0.2 - 0.02)
             nums = (f"{len(m['time'])} rows to t {t[-1]:.2f} s: floor p {m['p_floor'][first].mean():.0f}"
-                    f" Pa (rho g (H - z) {p_ref:.0f}), drift {drift['p_floor']:+.1f} Pa; surface "
+                    f" Pa (rho g (H - z) {p_ref:.0f}, std {m['p_floor'].std():.0f}), drift "
+                    f"{drift['p_floor']:+.1f} Pa; surface "
                     f"drift {drift['surface'] * 1e3:+.2f} mm; solid volume drift "
                     f"{drift['vs'] / m['vs'][0] * 100:+.3f} %; vmax {m['max_speed'].max():.3f} m/s")
         rows.append((f"still water {args.steps} steps, volume_correction {'on' if vc else 'off'}",
@@ -245,8 +283,8 @@ def case_long(args):
     return rows
 
 
-CASES = {"density": case_density, "stiffness": case_stiffness, "impact": case_impact,
-         "long": case_long}
+CASES = {"density": case_density, "stiffness": case_stiffness, "hht": case_hht,
+         "impact": case_impact, "long": case_long}
 
 
 def main(argv=None):
