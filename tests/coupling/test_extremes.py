@@ -12,8 +12,11 @@ benchmarks/extremes.py, whose measured table is quoted here where a bound comes 
 * HHT alpha: -1/3 and 0 are accepted, just outside refused; the large-deflection cantilever
   (tip rotation past 60 degrees) at both ends runs with its energy bounded by the work of the
   load;
-* coupled: a light free body (rho_s / rho_w = 0.1) and a heavy supported member (10) run
-  through launch.py without NaN and without water entering the member.
+* density ratio: a free box at rho_s / rho_w = 0.1 floats stably through launch.py; a wet
+  member below 0.1 is warned of before the run (the added-mass regime), and a post at 0.03
+  stops within its first steps naming the solid particle, the step and the cause;
+* adaptive dt through a dam-break wall impact: no particle through a wall, peak pressure
+  bounded.
 """
 import math
 import subprocess
