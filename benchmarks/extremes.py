@@ -50,7 +50,15 @@ Measured (2 shared cores, --end-time 0.25; the post's static tip P L^3 / 3 EI = 
   1.07 / 1.06 x static at 0.25 s (the soft posts lag their ramp: first wet mode of a few
   Hz), vmax 0.17-0.25 m/s;
 * impact (dx 0.01 m, 0.6 s): no particle through a wall, largest particle pressure 6.96
-  rho g H at the plate impact (t = 0.206 s), vmax 4.31 m/s, for fixed dt 5e-4 s (192 s wall);
+  rho g H at the plate impact (t = 0.206 s), vmax 4.31 m/s, for fixed dt 5e-4 s (192 s wall)
+  and adaptive under a 5e-4 s cap (identical: its CFL step 0.9 C h / v = 6e-4 s never went
+  under the cap, hence the 2e-3 s cap now; the fluid-only dx 0.025 m run of
+  tests/coupling/test_extremes.py peaks at 10.2 rho g H, one particle at the wall);
+* long, 2000 steps (1 s) of the unloaded post, volume_correction on / off: floor probe 1724
+  Pa against rho g (H - z) = 1766, swinging with a std of 655 / 683 Pa, mean drift -13 / +27
+  Pa; free surface +2.24 / +2.29 mm (0.11 dx, the start transient settling: vmax 0.23 m/s);
+  solid volume +9e-5 % / 0 (eqs 37-39 keep the undeformed post's volume; without them it is
+  V0 by construction); no fluid inside the post.
 """
 from __future__ import annotations
 
