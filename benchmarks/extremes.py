@@ -59,6 +59,10 @@ Measured (2 shared cores, --end-time 0.25; the post's static tip P L^3 / 3 EI = 
   Pa; free surface +2.24 / +2.29 mm (0.11 dx, the start transient settling: vmax 0.23 m/s);
   solid volume +9e-5 % / 0 (eqs 37-39 keep the undeformed post's volume; without them it is
   V0 by construction); no fluid inside the post.
+* long, 10^4 steps (5 s), on / off: no stop and no fluid inside, but the water around the
+  post heats up from t ~ 2.2 s: vmax 3.47 / 2.03 m/s (the fluid-only tank at the same dx:
+  0.31 m/s), free surface +5.4 / +10.0 mm, floor probe mean drift -6 / -63 Pa (std 879 /
+  783 Pa), solid volume drift < 1e-5 % / 0 (1296 / 684 s wall).
 """
 from __future__ import annotations
 
@@ -83,6 +87,9 @@ BOX = os.path.join(ROOT, "tests", "coupling", "scenes", "floating_box_2d.toml")
 QUICK = os.path.join(ROOT, "configs", "quickstart.toml")
 RATIOS = (0.1, 0.3, 1.0, 10.0)
 RHO_W, G = 1000.0, 9.81
+#: still water faster than this [m/s] is reported: the fluid-only tank at the same dx stays
+#: below 0.31 m/s over 10^4 steps
+STILL_SPEED = 0.5
 
 
 def load(path):
@@ -286,6 +293,8 @@ def case_long(args):
                     f"{drift['p_floor']:+.1f} Pa; surface "
                     f"drift {drift['surface'] * 1e3:+.2f} mm; solid volume drift "
                     f"{drift['vs'] / m['vs'][0] * 100:+.3f} %; vmax {m['max_speed'].max():.3f} m/s")
+            if out == "stable" and m["max_speed"].max() > STILL_SPEED:
+                out = f"runs, but the still water heats up (vmax {m['max_speed'].max():.2f} m/s)"
         rows.append((f"still water {args.steps} steps, volume_correction {'on' if vc else 'off'}",
                      out, nums, wall))
     return rows
