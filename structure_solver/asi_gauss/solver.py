@@ -172,8 +172,7 @@ class AsiGaussSolver(BeamSolver):
     def _mass_damping_data(self, m):
         """The mass matrix that Rayleigh's a0 M term damps: M without the DOFs of free bodies
         (``[[structure.bodies]]``), whose rigid motion a0 M would brake like a drag on the
-        absolute velocity (a debris block thrown at 3 m/s lost 10 % of its speed in 0.09 s
-        at zeta = 0.02, 5-50 Hz); a body has no DOF coupled to the frame, so this is exact."""
+        absolute velocity; a body has no DOF coupled to the frame, so this is exact."""
         body = m.node_body if m.node_body is not None else np.full(m.n_nodes, -1)
         keep = (body[self._free // 6] < 0).astype(float)
         M = self._M
